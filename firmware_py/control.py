@@ -103,7 +103,8 @@ class Axis:
             self.alpha2, self.beta2, self.phi2, self.lambda2 = reach
         self.s = 0.0
         self.delta_hat = 0.0
-        self.delta_star = 0.0
+        # Telemetry: the adaptive gain of the proposed law, the fixed switching gain Delta* + nu otherwise.
+        self.delta_star = k_sw if observer is None else observer.delta_star
 
     def reset(self):
         self.s = 0.0

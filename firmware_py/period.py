@@ -1,0 +1,118 @@
+"""One control period of the maglev loop, and the preallocated log it writes.
+
+    DAQ read (volts) -> calibration (metres) -> differentiator (h, h') -> reference (h_r, h_r', h_r'')
+      -> controller step (u) -> DAQ write (volts) -> one log row
+
+The same ``ControlPeriod`` is run back to back by lockstep experiments and on absolute deadlines by the
+real-time executive, so the two cannot drift apart. The DAQ, the calibration and the truth source are
+duck-typed (firmware_py imports nothing from drivers or hil): ``read_ai(ch) -> volts``,
+``write_ao(ch, volts)``, ``metres(volts)``, ``truth() -> object with .h and .delta_true``.
+"""
+from array import array
+
+# Column order of a log row; units in LOG_UNITS. h_true and Delta_true come from the truth channel
+# (emulated rigs only); they are NaN when it is absent.
+LOG_COLUMNS = ("t", "h_true", "h_meas", "h_ref", "u", "u_d", "Delta_hat", "Delta_true", "Delta_star", "s")
+LOG_UNITS = ("s", "m", "m", "m", "V", "V^2", "m/s^2", "m/s^2", "m/s^3", "m/s")
+NCOL = len(LOG_COLUMNS)
+_NAN = float("nan")
+
+
+class LogRing:
+    """Rows of NCOL doubles in one preallocated array. ``capacity`` rows are kept; older rows are
+    overwritten unless ``drain`` has taken them (the executive drains outside its timed section)."""
+
+    def __init__(self, capacity):
+        if capacity < 1:
+            raise ValueError("LogRing capacity must be >= 1 row, got %r" % (capacity,))
+        self.capacity = capacity
+        self.data = array("d", [0.0]) * (capacity * NCOL)
+        self.written = 0     # rows ever written
+        self.drained = 0     # rows ever handed to drain()
+
+    def row_offset(self):
+        """Offset of the next row to fill; advances the ring."""
+        off = (self.written % self.capacity) * NCOL
+        self.written += 1
+        return off
+
+    @property
+    def lost(self):
+        """Rows overwritten before they were drained."""
+        return max(0, self.written - self.drained - self.capacity)
+
+    def drain(self, sink):
+        """Pass every row not yet drained to ``sink(row_as_memoryview_slice)``, oldest first."""
+        start = max(self.drained, self.written - self.capacity)
+        mv = memoryview(self.data)
+        for k in range(start, self.written):
+            off = (k % self.capacity) * NCOL
+            sink(mv[off:off + NCOL])
+        self.drained = self.written
+
+    def rows(self):
+        """All retained rows as a list of lists (host side, after a run)."""
+        out = []
+        self.drain(lambda r: out.append(list(r)))
+        return out
+
+
+class ControlPeriod:
+    def __init__(self, daq, controller, reference, differentiator, calibration, ai_channel, ao_channel,
+                 log=None, truth=True, h_window=None):
+        self.daq = daq
+        self.read = daq.read_ai
+        self.write = daq.write_ao
+        self.truth_of = daq.truth if truth else None
+        self.metres = calibration.metres
+        self.ctrl = controller
+        self.ref = reference
+        self.diff = differentiator
+        self.ai = ai_channel
+        self.ao = ao_channel
+        self.log = log
+        self.h_lo, self.h_hi = h_window if h_window is not None else (-1e300, 1e300)
+        self.u = 0.0
+        self.h = 0.0
+
+    def step(self, t):
+        """Run one period at time ``t`` (s); returns the voltage written."""
+        volts = self.read(self.ai)
+        h = self.metres(volts)
+        if not (self.h_lo <= h <= self.h_hi):
+            self.write(self.ao, 0.0)
+            raise SafetyTrip("measured h = %.6g m outside the safety window [%.6g, %.6g] m at t = %.6f s; coil set to 0 V"
+                             % (h, self.h_lo, self.h_hi, t))
+        # The truth of this sample instant, read before the write (which, in lockstep, advances the plant).
+        if self.truth_of is not None and self.log is not None:
+            tr = self.truth_of()
+            h_true, d_true = tr.h, tr.delta_true
+        else:
+            h_true = d_true = _NAN
+        hd = self.diff.step(h)
+        ref = self.ref
+        hr = ref.eval(t)
+        c = self.ctrl
+        u = c.step(h, hd, hr, ref.rd, ref.rdd)
+        self.write(self.ao, u)
+        self.u = u
+        self.h = h
+        log = self.log
+        if log is not None:
+            d = log.data
+            o = log.row_offset()
+            d[o] = t
+            d[o + 1] = h_true
+            d[o + 2] = h
+            d[o + 3] = hr
+            d[o + 4] = u
+            d[o + 5] = c.u_d
+            d[o + 6] = c.delta_hat
+            d[o + 7] = d_true
+            d[o + 8] = c.delta_star
+            d[o + 9] = c.s
+        return u
+
+
+class SafetyTrip(RuntimeError):
+    """The measured position left the rig's safety window; the coil has been set to 0 V."""

@@ -1,0 +1,282 @@
+"""``maglev experiment``: the paper's two-stage maglev experiments (Section IV.B) on any lockstep DAQ.
+
+Stage 1 (t < 20 s): no external disturbance; stage 2 (t >= 20 s): eq (42) (case 1) or eq (44)
+(case 2), applied by the emulated rig. Each controller runs from the same initial state (ball on the
+stand, 26 mm) on a freshly opened DAQ with the same seed, through the same ControlPeriod the
+real-time executive uses. Outputs in --out: metrics.json (DESIGN.md section 4), one CSV log per
+controller, the figures of Figs 12-16, and the metrics table on stdout.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+import drivers
+from firmware_py import bounds, control
+from firmware_py.differentiator import FilteredDifference
+from firmware_py.params import GAIN_CLASSES, TABLE2, MaglevModel, make_maglev_controller
+from firmware_py.period import LOG_COLUMNS, LOG_UNITS, ControlPeriod, LogRing
+from firmware_py.reference import Reference
+from tools.cli import UsageError
+from tools.rigfile import load_rig
+
+ALL = control.LAWS
+DIFF_CUTOFF_HZ = 40.0          # the differentiator chosen by measurement (firmware_py/differentiator.py)
+PAPER_DURATION = 40.0
+STAGE_SWITCH = 20.0            # the rig's disturbance switch (hil.maglev.disturbance)
+CONV_TOL = 5e-4                # |e| < 0.5 mm
+
+
+def add_arguments(p):
+    p.add_argument("--case", type=int, choices=(1, 2), default=1, help="1: eqs (42)/(43); 2: eqs (44)/(45)")
+    p.add_argument("--controller", default="all", choices=ALL + ("all",))
+    p.add_argument("--daq", default="sim://maglev", help="a lockstep DAQ URL (default sim://maglev)")
+    p.add_argument("--duration", type=float, default=PAPER_DURATION, help="seconds per controller (default 40)")
+    p.add_argument("--dt", type=float, default=1e-3, help="control period, s (default 0.001)")
+    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (default 0)")
+    p.add_argument("--rig", help="rig TOML file or bundled rig name (tools/rigs/)")
+    p.add_argument("--gains", help="TOML file with [proposed] / [nftsmc1] / [nftsmc2] tables overriding Table 2")
+    p.add_argument("--observer-form", choices=("proof", "literal"), default="proof",
+                   help="observer sliding variable: proof form (default) or eq (12) as printed")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--out", required=True, help="output folder")
+
+
+def load_gains(path):
+    """Gains per law: Table 2 overridden by the tables of a TOML file (unknown tables/keys refused)."""
+    gains = dict(TABLE2)
+    if path is None:
+        return gains
+    try:
+        data = tomllib.loads(Path(path).read_text())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise UsageError(f"gains file {path}: {exc}") from exc
+    unknown = sorted(set(data) - set(ALL))
+    if unknown:
+        raise UsageError(f"gains file {path}: unknown table(s) {', '.join(unknown)}; valid: {', '.join(ALL)}")
+    for law, table in data.items():
+        try:
+            gains[law] = GAIN_CLASSES[law].from_dict(table, base=TABLE2[law])
+        except ValueError as exc:
+            raise UsageError(f"gains file {path}: [{law}] {exc}") from exc
+    return gains
+
+
+def run_controller(law, *, case=1, daq="sim://maglev", duration=PAPER_DURATION, dt=1e-3, seed=0, rig=None,
+                   gains=None, observer_form=None, daq_kwargs=None, truth=True):
+    """Run one controller in lockstep for ``duration`` s; returns the log as an (N, 10) array."""
+    rig = rig if rig is not None else load_rig(None)
+    n = int(round(duration / dt))
+    if n < 1:
+        raise UsageError(f"--duration {duration} s is shorter than one period (dt = {dt} s)")
+    ctrl = make_maglev_controller(law, dt, gains=gains, model=MaglevModel(u_max=rig.safety.u_max_v),
+                                  observer_form=observer_form if law == control.PROPOSED else None)
+    log = LogRing(n)
+    kwargs = dict(case=case, seed=seed, rig=rig)
+    if daq.startswith("sim:"):
+        kwargs["dt"] = dt
+    kwargs.update(daq_kwargs or {})
+    with drivers.open_daq(daq, **kwargs) as dev:
+        if truth and dev.truth() is None:
+            raise UsageError(f"{daq}: this DAQ has no truth channel (a real card); experiments need an "
+                             "emulated rig. Use `maglev run` on real hardware")
+        period = ControlPeriod(dev, ctrl, Reference(case), FilteredDifference(dt, DIFF_CUTOFF_HZ),
+                               rig.calibration, rig.daq.ai_channel, rig.daq.ao_channel, log=log, truth=truth,
+                               h_window=(rig.safety.h_min_m, rig.safety.h_max_m))
+        step = period.step
+        for k in range(n):
+            step(k * dt)
+    return np.frombuffer(log.data, dtype=np.float64).reshape(n, len(LOG_COLUMNS)).copy()
+
+
+def windows(duration):
+    """Stage windows [2, 20) and [22, 40] s, scaled when the run is shorter than the paper's 40 s."""
+    f = min(1.0, duration / PAPER_DURATION)
+    return {"stage1": (2.0 * f, 20.0 * f), "stage2": (22.0 * f, 40.0 * f), "settle": 2.0 * f, "observer": 1.0 * f}
+
+
+def compute_metrics(law, log, duration, u_max=4.5, gains=None):
+    t = log[:, 0]
+    e = log[:, 1] - log[:, 3]
+    u = log[:, 4]
+    w = windows(duration)
+    out = {}
+    bad = np.nonzero(~(np.abs(e) < CONV_TOL))[0]
+    if bad.size == 0:
+        out["convergence_time_s"] = 0.0
+    elif bad[-1] == len(e) - 1:
+        out["convergence_time_s"] = None
+    else:
+        out["convergence_time_s"] = float(t[bad[-1] + 1])
+    rms, mx = {}, {}
+    for stage in ("stage1", "stage2"):
+        lo, hi = w[stage]
+        m = (t >= lo) & ((t < hi) if stage == "stage1" else (t <= hi))
+        rms[stage] = float(np.sqrt(np.mean(e[m] ** 2))) if m.any() else None
+        mx[stage] = float(np.max(np.abs(e[m]))) if m.any() else None
+    out["rms_error_m"] = rms
+    out["max_error_m"] = mx
+    m = t >= w["settle"]
+    span = duration - w["settle"]
+    out["chattering_v_per_s"] = float(np.sum(np.abs(np.diff(u[m]))) / span) if m.sum() > 1 and span > 0 else None
+    m1 = t >= w["observer"]
+    out["saturation_fraction"] = float(np.mean((u[m1] <= 0.0) | (u[m1] >= u_max))) if m1.any() else None
+    if law == control.PROPOSED:
+        d = log[m1, 6] - log[m1, 7]
+        out["observer_rms"] = float(np.sqrt(np.mean(d ** 2))) if m1.any() else None
+        b = bounds.total_bound(float(log[0, 2] - log[0, 3]), gains or TABLE2[law])
+        out["settling_bound_s"] = b.seconds
+        out["settling_bound_note"] = b.note or None
+    else:
+        out["observer_rms"] = None
+        out["settling_bound_s"] = None
+    return out
+
+
+def write_csv(path, log):
+    header = ",".join(f"{c} [{u}]" for c, u in zip(LOG_COLUMNS, LOG_UNITS))
+    with open(path, "w") as f:
+        f.write(header + "\n")
+        # repr is the shortest text that reads back to the same double: logs compare bit for bit.
+        f.writelines(",".join(map(repr, row)) + "\n" for row in log.tolist())
+
+
+def run_experiment(case=1, controllers=ALL, daq="sim://maglev", duration=PAPER_DURATION, dt=1e-3, seed=0,
+                   out=None, rig=None, figures=True, gains=None, observer_form=None, daq_kwargs=None,
+                   quiet=True):
+    """Run the experiment for each controller; write the outputs to ``out`` (if given) and return the
+    metrics.json object."""
+    rig = load_rig(rig) if rig is None or isinstance(rig, (str, Path)) else rig
+    gains = dict(TABLE2) if gains is None else gains
+    logs, ctrl_metrics = {}, {}
+    for law in controllers:
+        t0 = time.perf_counter()
+        logs[law] = run_controller(law, case=case, daq=daq, duration=duration, dt=dt, seed=seed, rig=rig,
+                                   gains=gains[law], observer_form=observer_form, daq_kwargs=daq_kwargs)
+        ctrl_metrics[law] = compute_metrics(law, logs[law], duration, rig.safety.u_max_v, gains[law])
+        if not quiet:
+            print(f"  {law}: {duration:g} s simulated in {time.perf_counter() - t0:.2f} s", flush=True)
+    w = windows(duration)
+    metrics = {"case": case, "dt_s": dt, "duration_s": duration, "daq": daq, "seed": seed,
+               "observer_form": observer_form or "proof",
+               "windows_s": {"stage1": list(w["stage1"]), "stage2": list(w["stage2"])},
+               "controllers": ctrl_metrics}
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        for law, log in logs.items():
+            write_csv(out / f"{law}.csv", log)
+        (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        if figures:
+            plot_experiment(out, logs, case)
+    return metrics
+
+
+def format_table(metrics):
+    laws = list(metrics["controllers"])
+    rows = [
+        ("convergence time [s]", lambda m: m["convergence_time_s"]),
+        ("RMS error stage 1 [m]", lambda m: m["rms_error_m"]["stage1"]),
+        ("RMS error stage 2 [m]", lambda m: m["rms_error_m"]["stage2"]),
+        ("max error stage 1 [m]", lambda m: m["max_error_m"]["stage1"]),
+        ("max error stage 2 [m]", lambda m: m["max_error_m"]["stage2"]),
+        ("chattering [V/s]", lambda m: m["chattering_v_per_s"]),
+        ("saturation fraction", lambda m: m["saturation_fraction"]),
+        ("observer RMS [m/s^2]", lambda m: m["observer_rms"]),
+        ("settling bound (31) [s]", lambda m: m["settling_bound_s"]),
+    ]
+
+    def fmt(x):
+        return "-" if x is None else (f"{x:.3g}" if abs(x) >= 1e-3 or x == 0 else f"{x:.3e}")
+
+    width = max(len(r[0]) for r in rows)
+    lines = [f"case {metrics['case']}, {metrics['duration_s']:g} s at dt = {metrics['dt_s']:g} s on {metrics['daq']}",
+             " " * width + "".join(f"{law:>13}" for law in laws)]
+    for name, get in rows:
+        lines.append(f"{name:<{width}}" + "".join(f"{fmt(get(metrics['controllers'][law])):>13}" for law in laws))
+    return "\n".join(lines)
+
+
+def plot_experiment(out, logs, case):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colours = {"proposed": "tab:red", "nftsmc1": "tab:blue", "nftsmc2": "tab:green"}
+    labels = {"proposed": "Proposed", "nftsmc1": "NFTSMC1 (47)", "nftsmc2": "NFTSMC2 (48)"}
+
+    def finish(fig, ax, name, ylabel):
+        for a in np.atleast_1d(ax):
+            a.axvline(STAGE_SWITCH, color="k", ls=":", lw=1)
+            a.set_xlabel("t [s]")
+            a.grid(alpha=0.3)
+            a.legend(loc="best", fontsize=8)
+        np.atleast_1d(ax)[0].set_ylabel(ylabel)
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=110)
+        plt.close(fig)
+
+    any_log = next(iter(logs.values()))
+    # Baselines first, so the proposed controller's (smaller) traces stay visible on top.
+    logs = dict(sorted(logs.items(), key=lambda kv: kv[0] == control.PROPOSED))
+    fig, ax = plt.subplots(figsize=(9, 4))
+    ax.plot(any_log[:, 0], any_log[:, 3] * 1e3, "k--", lw=1.2, label="reference h_r")
+    for law, log in logs.items():
+        ax.plot(log[:, 0], log[:, 1] * 1e3, color=colours[law], lw=0.9, label=labels[law])
+    ax.set_title(f"Fig 12: position tracking, case {case} (stage 2 from {STAGE_SWITCH:g} s)")
+    finish(fig, ax, "fig12_position.png", "h [mm]")
+
+    fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for law, log in logs.items():
+        e = log[:, 1] - log[:, 3]
+        ax[0].plot(log[:, 0], e * 1e3, color=colours[law], lw=0.7, label=labels[law])
+        ax[1].semilogy(log[:, 0], np.maximum(np.abs(e), 1e-9), color=colours[law], lw=0.5, label=labels[law])
+    ax[0].set_title(f"Fig 13: tracking error e = h - h_r, case {case}")
+    ax[1].set_ylabel("|e| [m]")
+    finish(fig, ax, "fig13_error.png", "e [mm]")
+
+    fig, ax = plt.subplots(figsize=(9, 4))
+    for law, log in logs.items():
+        ax.plot(log[:, 0], log[:, 4], color=colours[law], lw=0.5, label=labels[law])
+    ax.set_title(f"Fig 14: applied coil voltage, case {case}")
+    finish(fig, ax, "fig14_voltage.png", "u [V]")
+
+    fig, ax = plt.subplots(figsize=(9, 4))
+    ax.plot(any_log[:, 0], any_log[:, 7], "k", lw=1.0, label="true lumped uncertainty")
+    for law, log in logs.items():
+        if law == control.PROPOSED:
+            ax.plot(log[:, 0], log[:, 6], color=colours[law], lw=0.8, label="Proposed: observer estimate")
+    ax.set_ylim(*np.percentile(any_log[any_log[:, 0] >= 1.0, 7], [0.5, 99.5]) + np.array([-2.0, 2.0]))
+    ax.set_title(f"Fig 15: lumped uncertainty and its estimate, case {case}")
+    finish(fig, ax, "fig15_observer.png", "Delta [m/s^2]")
+
+    fig, ax = plt.subplots(figsize=(9, 4))
+    for law, log in logs.items():
+        style = "-" if law == control.PROPOSED else "--"
+        lab = labels[law] + ("" if law == control.PROPOSED else ": fixed switching gain Delta* + nu")
+        ax.plot(log[:, 0], log[:, 8], style, color=colours[law], lw=0.8, label=lab)
+    ax.set_title(f"Fig 16: adaptive gain Delta*(t) (17), case {case}")
+    finish(fig, ax, "fig16_adaptive_gain.png", "Delta* [m/s^3]")
+
+
+def main(args):
+    controllers = ALL if args.controller == "all" else (args.controller,)
+    if not (args.dt > 0 and math.isfinite(args.dt)):
+        raise UsageError(f"--dt {args.dt}: must be a positive number of seconds")
+    if not (args.duration > 0 and math.isfinite(args.duration)):
+        raise UsageError(f"--duration {args.duration}: must be a positive number of seconds")
+    rig = load_rig(args.rig)
+    gains = load_gains(args.gains)
+    print(f"maglev experiment: case {args.case}, {', '.join(controllers)} on {args.daq}", flush=True)
+    t0 = time.perf_counter()
+    metrics = run_experiment(case=args.case, controllers=controllers, daq=args.daq, duration=args.duration,
+                             dt=args.dt, seed=args.seed, out=args.out, rig=rig, figures=not args.no_figures,
+                             gains=gains, observer_form=args.observer_form, quiet=False)
+    print(format_table(metrics))
+    print(f"wrote {Path(args.out) / 'metrics.json'}, logs and figures in {time.perf_counter() - t0:.1f} s")
+    return 0
