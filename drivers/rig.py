@@ -1,0 +1,181 @@
+"""How a rig is wired to the card, what its sensor volts mean, and its safety limits; the rig TOML file.
+
+A rig file has up to five sections, each optional (a missing one takes its defaults), each refusing
+unknown keys:
+
+    [plant]        hil.maglev.PlantParams   (the emulated plant; sim:// and the HIL emulator only)
+    [sensor]       hil.maglev.SensorParams  (the emulated sensor; sim:// and the HIL emulator only)
+    [daq]          RigMap                   which AI carries the position sensor, which AO the coil
+    [calibration]  Calibration              sensor volts -> metres on the real rig
+    [safety]       SafetyLimits             position window and coil voltage limit
+
+See tools/rigs/feedback-33-942.toml for a commented example.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from .board import AREFS
+from .errors import DaqValueError
+
+
+class RigFileError(DaqValueError):
+    """A rig file or rig parameter that cannot be used (names the file, section and key)."""
+
+
+def _real(cls: str, name: str, value, condition: str, ok) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise RigFileError(f"{cls}.{name}: must be a number, got {value!r}")
+    x = float(value)
+    if not math.isfinite(x) or not ok(x):
+        raise RigFileError(f"{cls}.{name}: must be {condition}, got {value!r}")
+    return x
+
+
+def _index(cls: str, name: str, value) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
+        raise RigFileError(f"{cls}.{name}: must be a channel number >= 0, got {value!r}")
+    return int(value)
+
+
+class _FromDict:
+    @classmethod
+    def from_dict(cls, mapping: Mapping[str, Any]):
+        """Build from a TOML table; unknown keys raise RigFileError listing the valid ones."""
+        if not isinstance(mapping, Mapping):
+            raise RigFileError(f"{cls.__name__}: expected a table, got {type(mapping).__name__}")
+        valid = [f.name for f in dataclasses.fields(cls)]
+        unknown = [k for k in mapping if k not in valid]
+        if unknown:
+            raise RigFileError(f"{cls.__name__}: unknown key {unknown[0]!r}; valid keys: {', '.join(valid)}")
+        return cls(**mapping)
+
+
+@dataclasses.dataclass(frozen=True)
+class RigMap(_FromDict):
+    """Which card channels the rig uses. Ranges are named by their upper limit in volts:
+    ai_range_v 5 = +-5 V, ao_range_v 5 = 0..5 V. Whether the board has them is checked on open."""
+
+    ai_channel: int = 0
+    ai_range_v: float = 5.0
+    ao_channel: int = 0
+    ao_range_v: float = 5.0
+    aref: str = "ground"
+
+    def __post_init__(self):
+        n = type(self).__name__
+        object.__setattr__(self, "ai_channel", _index(n, "ai_channel", self.ai_channel))
+        object.__setattr__(self, "ao_channel", _index(n, "ao_channel", self.ao_channel))
+        for f in ("ai_range_v", "ao_range_v"):
+            object.__setattr__(self, f, _real(n, f, getattr(self, f), "> 0 V", lambda x: x > 0.0))
+        if self.aref not in AREFS:
+            raise RigFileError(f"{n}.aref: must be one of {', '.join(AREFS)}, got {self.aref!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Calibration(_FromDict):
+    """Position sensor: V = offset_v + gain_v_per_m*h, so h = (V - offset_v)/gain_v_per_m.
+
+    Defaults: a Feedback-style photo sensor, 0.2 V/mm, -2.6 V at the magnet face (h = 0) so that
+    h = 0..26 mm spans -2.6..+2.6 V, inside the +-5 V AI range.
+    """
+
+    gain_v_per_m: float = 200.0
+    offset_v: float = -2.6
+
+    def __post_init__(self):
+        n = type(self).__name__
+        # A sensor whose voltage falls with h is a wiring option, so only zero gain is refused.
+        object.__setattr__(self, "gain_v_per_m", _real(n, "gain_v_per_m", self.gain_v_per_m, "!= 0",
+                                                       lambda x: x != 0.0))
+        object.__setattr__(self, "offset_v", _real(n, "offset_v", self.offset_v, "finite", lambda x: True))
+
+    def metres(self, volts: float) -> float:
+        return (volts - self.offset_v) / self.gain_v_per_m
+
+    def volts(self, metres: float) -> float:
+        return self.offset_v + self.gain_v_per_m * metres
+
+
+@dataclasses.dataclass(frozen=True)
+class SafetyLimits(_FromDict):
+    """Position window h_min_m..h_max_m (outside it the controller must stop, coil to 0 V) and the
+    coil voltage limit u_max_v (the amplifier's 0..4.5 V)."""
+
+    h_min_m: float = 0.0015
+    h_max_m: float = 0.0275
+    u_max_v: float = 4.5
+
+    def __post_init__(self):
+        n = type(self).__name__
+        object.__setattr__(self, "h_min_m", _real(n, "h_min_m", self.h_min_m, "finite", lambda x: True))
+        lo = self.h_min_m
+        object.__setattr__(self, "h_max_m", _real(n, "h_max_m", self.h_max_m, f"> h_min_m ({lo})",
+                                                  lambda x: x > lo))
+        object.__setattr__(self, "u_max_v", _real(n, "u_max_v", self.u_max_v, "> 0 V", lambda x: x > 0.0))
+
+    def h_in_window(self, h: float) -> bool:
+        return self.h_min_m <= h <= self.h_max_m
+
+
+def _default_plant():
+    from hil.maglev import PlantParams
+    return PlantParams()
+
+
+def _default_sensor():
+    from hil.maglev import SensorParams
+    return SensorParams()
+
+
+@dataclasses.dataclass(frozen=True)
+class Rig:
+    """Everything a rig file says. plant and sensor describe the emulated rig (hil.maglev)."""
+
+    plant: Any = dataclasses.field(default_factory=_default_plant)
+    sensor: Any = dataclasses.field(default_factory=_default_sensor)
+    daq: RigMap = dataclasses.field(default_factory=RigMap)
+    calibration: Calibration = dataclasses.field(default_factory=Calibration)
+    safety: SafetyLimits = dataclasses.field(default_factory=SafetyLimits)
+
+
+def _section_types():
+    from hil.maglev import PlantParams, SensorParams
+    return {"plant": PlantParams, "sensor": SensorParams, "daq": RigMap,
+            "calibration": Calibration, "safety": SafetyLimits}
+
+
+def rig_from_dict(data: Mapping[str, Any], where: str = "rig") -> Rig:
+    """Build a Rig from parsed TOML; `where` (the file name) prefixes every error."""
+    types = _section_types()
+    unknown = [k for k in data if k not in types]
+    if unknown:
+        raise RigFileError(f"{where}: unknown section [{unknown[0]}]; valid sections: "
+                           + ", ".join(f"[{k}]" for k in types))
+    parts = {}
+    for name, cls in types.items():
+        if name in data:
+            try:
+                parts[name] = cls.from_dict(data[name])
+            except (ValueError, TypeError) as exc:
+                raise RigFileError(f"{where}: [{name}] {exc}") from exc
+    return Rig(**parts)
+
+
+def read_rig(path: str | Path) -> Rig:
+    """Read a rig TOML file. Missing sections take their defaults; unknown ones are refused."""
+    path = Path(path)
+    try:
+        with path.open("rb") as f:
+            data = tomllib.load(f)
+    except OSError as exc:
+        raise RigFileError(f"rig file {path}: cannot read it: {exc.strerror or exc}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise RigFileError(f"rig file {path}: not valid TOML: {exc}") from exc
+    return rig_from_dict(data, where=f"rig file {path}")
