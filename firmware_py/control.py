@@ -12,10 +12,11 @@ in step(); the only allocation is the exception raised on a non-finite input.
 import math
 
 from firmware_py.fmath import BIG, XE_FLOOR, reaching
+from firmware_py.libm import exp as _exp
+from firmware_py.libm import pw as _pw
 from firmware_py.observer import Ftdo
 
-_exp = math.exp
-_sqrt = math.sqrt
+_sqrt = math.sqrt   # IEEE-754 correctly rounded: the same bits on every target
 
 PROPOSED = "proposed"
 NFTSMC1 = "nftsmc1"
@@ -58,7 +59,7 @@ class NftsmSurface:
         r2 = 1.0 / (1.0 + _exp(self.cm - self.mu * ax))
         wa = self.a2 * r1
         wb = self.b2 * (1.0 - r2)
-        pw = ax ** self.omega
+        pw = _pw(ax, self.omega)
         pm1 = pw / (ax if ax > XE_FLOOR else XE_FLOOR)            # guarded |x_e|^(omega-1)
         self.n = xed * (wa + self.ae * r1 * (1.0 - r1) * ax        # (22)
                         + wb * self.omega * pm1 - self.bm * r2 * (1.0 - r2) * pw)
@@ -83,7 +84,7 @@ class LinearSurface:
         elif xed < -BIG:
             xed = -BIG
         ax = xe if xe >= 0.0 else -xe
-        pw = ax ** self.omega
+        pw = _pw(ax, self.omega)
         self.n = (self.alpha + self.bw * pw / (ax if ax > XE_FLOOR else XE_FLOOR)) * xed
         return xed + self.alpha * xe + (self.beta * pw if xe >= 0.0 else -self.beta * pw)
 
@@ -125,6 +126,17 @@ class Axis:
         self.delta_hat = dhat
         self.delta_star = obs.delta_star
         return dhat - xrdd + self.surface.n + reaching(s, self.alpha2, self.beta2, self.phi2, self.lambda2)  # (25)+(26)
+
+
+def build_axis(spec):
+    """An Axis from a plain spec (kind, surface_args, observer_args, observer_form, reach, lam, k_sw), as
+    made by firmware_py.params.axis_spec: only numbers and strings, so a target without dataclasses
+    (MicroPython) builds exactly the same objects from the same numbers."""
+    kind, surface_args, observer_args, form, reach, lam, k_sw = spec
+    surface = NftsmSurface(*surface_args) if kind == "nftsm" else LinearSurface(*surface_args)
+    if observer_args is None:
+        return Axis(surface, lam=lam, k_sw=k_sw)
+    return Axis(surface, observer=Ftdo(*observer_args, form=form), reach=reach)
 
 
 class MaglevController:

@@ -16,7 +16,8 @@ tests/firmware/test_differentiator.py holds the comparison.
 """
 import math
 
-_exp = math.exp
+from firmware_py.libm import exp as _exp
+from firmware_py.libm import pw
 
 
 class FilteredDifference:
@@ -64,8 +65,8 @@ class Levant:
             raise ValueError("Levant needs dt > 0 and L > 0, got dt=%r L=%r" % (dt, L))
         self.dt = dt
         self.L = L
-        self.k0 = 2.0 * L ** (1.0 / 3.0)
-        self.k1 = 1.5 * L ** 0.5
+        self.k0 = 2.0 * pw(L, 1.0 / 3.0)
+        self.k1 = 1.5 * pw(L, 0.5)
         self.k2 = 1.1 * L
         self.h = self.v = self.a = 0.0
         self.primed = False
@@ -82,10 +83,10 @@ class Levant:
             return 0.0
         e0 = self.h - h
         ae0 = e0 if e0 >= 0.0 else -e0
-        d0 = -self.k0 * ae0 ** (2.0 / 3.0) * (1.0 if e0 > 0.0 else (-1.0 if e0 < 0.0 else 0.0)) + self.v
+        d0 = -self.k0 * pw(ae0, 2.0 / 3.0) * (1.0 if e0 > 0.0 else (-1.0 if e0 < 0.0 else 0.0)) + self.v
         e1 = self.v - d0
         ae1 = e1 if e1 >= 0.0 else -e1
-        d1 = -self.k1 * ae1 ** 0.5 * (1.0 if e1 > 0.0 else (-1.0 if e1 < 0.0 else 0.0)) + self.a
+        d1 = -self.k1 * pw(ae1, 0.5) * (1.0 if e1 > 0.0 else (-1.0 if e1 < 0.0 else 0.0)) + self.a
         e2 = self.a - d1
         d2 = -self.k2 * (1.0 if e2 > 0.0 else (-1.0 if e2 < 0.0 else 0.0))
         dt = self.dt

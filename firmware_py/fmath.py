@@ -4,9 +4,8 @@ Every function takes and returns plain floats. The logistic weights are written 
 each, in a form that cannot overflow for any finite argument (the paper's e^{mu(|x|-eps)} overflows a
 double for |x| > ~700/mu, e.g. a huge observer error during a transient).
 """
-import math
-
-_exp = math.exp
+from firmware_py.libm import exp as _exp
+from firmware_py.libm import pw
 
 # Inputs of the surfaces and observers are clipped to +-BIG before any power or exponential: far beyond
 # any physical error (m, m/s, rad) but small enough that every product below stays finite.
@@ -25,9 +24,9 @@ def sgn(x):
 def sig(x, p):
     """sig(x)^p = |x|^p sgn(x) (used from eq 7 on)."""
     if x > 0.0:
-        return x ** p
+        return pw(x, p)
     if x < 0.0:
-        return -((-x) ** p)
+        return -pw(-x, p)
     return 0.0
 
 
@@ -68,7 +67,7 @@ def lemma1_rate(q, alpha, beta, eta, mu, omega, eps):
     else:
         e = _exp(-z)
         fall = e / (1.0 + e)
-    r = 2.0 * alpha * rise * a + 2.0 * beta * fall * a ** omega
+    r = 2.0 * alpha * rise * a + 2.0 * beta * fall * pw(a, omega)
     return r if q >= 0.0 else -r
 
 
@@ -99,21 +98,21 @@ def reaching(s, alpha, beta, phi, lam):
     if a > BIG:
         a = BIG
     if a > 1.0:
-        r = alpha * a ** phi + beta * a ** phi
+        r = alpha * pw(a, phi) + beta * pw(a, phi)
     else:
-        r = alpha * a + beta * a ** lam
+        r = alpha * a + beta * pw(a, lam)
     return r if s >= 0.0 else -r
 
 
 def fal(e, kappa, theta):
     """Han's fal filter function, eq (18)."""
     if e > theta:
-        return e ** kappa
+        return pw(e, kappa)
     if e < -theta:
-        return -((-e) ** kappa)
-    return e / theta ** (1.0 - kappa)
+        return -pw(-e, kappa)
+    return e / pw(theta, 1.0 - kappa)
 
 
 def epsilon_of(alpha, beta, omega):
     """eps = (beta/alpha)^(1/(1-omega)) of eqs (7), (11), (12), (19), (48)."""
-    return (beta / alpha) ** (1.0 / (1.0 - omega))
+    return pw(beta / alpha, 1.0 / (1.0 - omega))

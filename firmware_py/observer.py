@@ -14,11 +14,8 @@ The sliding variable varpi has two forms (DESIGN.md section 6.1):
   estimation error is driven by the integral of itself through a relay: an undamped oscillator that
   does not converge (tests/firmware/test_observer.py shows both).
 """
-import math
-
 from firmware_py.fmath import BIG, fal
-
-exp = math.exp
+from firmware_py.libm import exp, pw
 
 PROOF = 0
 LITERAL = 1
@@ -28,7 +25,7 @@ class Ftdo:
     def __init__(self, dt, alpha3, beta3, eta3, mu3, omega3, eps3,
                  alpha4, beta4, eta4, mu4, omega4, eps4,
                  delta0, delta_d, psi0, rho, k0, k1, kappa, theta,
-                 form=PROOF, delta_star0=0.0, delta_hat0=0.0, delta1_0=0.0, xi0=0.0):
+                 delta_star0=0.0, delta_hat0=0.0, delta1_0=0.0, xi0=0.0, form=PROOF):
         self.dt = dt
         self.inv_dt = 1.0 / dt
         # N3 of (11) and N4 of (12) are eq (7)'s right-hand side: 2a r(eta) q + 2b f(mu) sig(q)^w with
@@ -76,7 +73,7 @@ class Ftdo:
         else:
             f = exp(-z)
             f = f / (1.0 + f)
-        n3 = self.a3 * a / (1.0 + e) + self.b3 * f * a ** self.w3
+        n3 = self.a3 * a / (1.0 + e) + self.b3 * f * pw(a, self.w3)
         if vt0 < 0.0:
             n3 = -n3
         v = self.v + dt * (nominal + dhat - n3)                                    # (11)
@@ -96,7 +93,7 @@ class Ftdo:
         else:
             f = exp(-z)
             f = f / (1.0 + f)
-        n4 = self.a4 * a / (1.0 + e) + self.b4 * f * a ** self.w4
+        n4 = self.a4 * a / (1.0 + e) + self.b4 * f * pw(a, self.w4)
         if w > 0.0:
             sw = 1.0
         elif w < 0.0:

@@ -1,8 +1,9 @@
 """Reference trajectories with analytic first and second derivatives: eqs (43) and (45) (metres)."""
 import math
 
-_sin = math.sin
-_cos = math.cos
+from firmware_py.libm import cos as _cos
+from firmware_py.libm import sin as _sin
+
 _PI = math.pi
 
 

@@ -77,16 +77,18 @@ def run_controller(law, *, case=1, daq="sim://maglev", duration=PAPER_DURATION, 
     ctrl = make_maglev_controller(law, dt, gains=gains, model=MaglevModel(u_max=rig.safety.u_max_v),
                                   observer_form=observer_form if law == control.PROPOSED else None)
     log = LogRing(n)
-    kwargs = dict(case=case, seed=seed, rig=rig)
-    if daq.startswith("sim:"):
-        kwargs["dt"] = dt
+    # The experiment's case, seed, dt and rig go to the backends that take them (sim:// and the HIL
+    # links reset the emulated rig with them); a real card takes none of them.
+    wanted = dict(case=case, seed=seed, dt=dt, rig=rig)
+    accepted = drivers.accepted_options(daq)
+    kwargs = {k: v for k, v in wanted.items() if k in accepted}
     kwargs.update(daq_kwargs or {})
     with drivers.open_daq(daq, **kwargs) as dev:
         if truth and dev.truth() is None:
             raise UsageError(f"{daq}: this DAQ has no truth channel (a real card); experiments need an "
                              "emulated rig. Use `maglev run` on real hardware")
         period = ControlPeriod(dev, ctrl, Reference(case), FilteredDifference(dt, DIFF_CUTOFF_HZ),
-                               rig.calibration, rig.daq.ai_channel, rig.daq.ao_channel, log=log, truth=truth,
+                               rig.calibration, dev.sensor_channel, dev.coil_channel, log=log, truth=truth,
                                h_window=(rig.safety.h_min_m, rig.safety.h_max_m))
         step = period.step
         for k in range(n):

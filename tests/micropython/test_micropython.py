@@ -1,0 +1,131 @@
+"""The controller step path under MicroPython: the golden trace, from source and from mpy-cross output,
+gives the same bits as CPython running the same portable elementary functions (firmware_py/libm.py:
+MicroPython's own libm differs from glibc by an ulp now and then, measured below)."""
+import ast
+import base64
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import golden
+
+ROOT = Path(__file__).resolve().parents[2]
+HERE = Path(__file__).parent
+# The modules a target needs for the control period (the step path).
+STEP_MODULES = ("libm", "fmath", "observer", "control", "differentiator", "reference", "period")
+ALLOWED_IMPORTS = {"math", "array"}
+# libm reads sys.implementation and, on CPython only, os.environ to choose its set once at import.
+ALLOWED_EXTRA = {"libm": {"sys", "os"}}
+
+
+def run_mp(node, files, code):
+    job = {"files": [[p, base64.b64encode(data).decode()] for p, data in files], "code": code}
+    r = subprocess.run([node, str(HERE / "run_mp.mjs")], input=json.dumps(job), capture_output=True,
+                       text=True, cwd=HERE, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return r.stdout
+
+
+def source_files():
+    files = [("/lib/firmware_py/__init__.py", b"")]
+    files += [(f"/lib/firmware_py/{m}.py", (ROOT / "firmware_py" / f"{m}.py").read_bytes()) for m in STEP_MODULES]
+    return files
+
+
+def mpy_files(tmp_path):
+    files = [("/lib/firmware_py/__init__.py", b"")]
+    for m in STEP_MODULES:
+        out = tmp_path / f"{m}.mpy"
+        r = subprocess.run([sys.executable, "-m", "mpy_cross", "-o", str(out), str(ROOT / "firmware_py" / f"{m}.py")],
+                           capture_output=True, text=True)
+        assert r.returncode == 0 and out.stat().st_size > 0, f"mpy-cross {m}.py: {r.stderr}"
+        files.append((f"/lib/firmware_py/{m}.mpy", out.read_bytes()))
+    return files
+
+
+def traces_under_micropython(node, files):
+    h, _ = golden.load()
+    code = golden.DRIVER + "".join(
+        "\nprint(%r + ' ' + binascii.hexlify(%s).decode())" % (name, golden.call_source(name, h)) for name in golden.TRACES)
+    got = {}
+    for line in run_mp(node, files, code).splitlines():
+        name, hexdata = line.split(" ")
+        got[name] = np.frombuffer(bytes.fromhex(hexdata), dtype="<f8").reshape(len(h), len(golden.OUTPUTS))
+    return got
+
+
+def assert_same(got):
+    _, traces = golden.load("portable")
+    assert set(got) == set(traces)
+    for name, ref in traces.items():
+        diff = np.any(got[name] != ref, axis=1)
+        assert not diff.any(), f"{name}: MicroPython differs from CPython first at step {int(np.argmax(diff))}"
+
+
+def test_golden_trace_under_micropython_from_source(node):
+    assert_same(traces_under_micropython(node, source_files()))
+
+
+def test_golden_trace_under_micropython_from_mpy_cross(node, tmp_path):
+    """What a real target runs: the modules compiled to .mpy bytecode by mpy-cross."""
+    assert_same(traces_under_micropython(node, mpy_files(tmp_path)))
+
+
+def test_micropython_refuses_nan_like_cpython(node):
+    out = run_mp(node, source_files(), """
+from firmware_py import control
+from firmware_py.control import StepInputError
+ctrl = control.MaglevController("nftsmc1", control.build_axis(("linear", (5.0, 5.0, 0.8), None, 0, None, 50.0, 5.1)), 0.001, 1.36884e-3, 9.81, 4.5)
+try:
+    ctrl.step(float("nan"), 0.0, 0.015, 0.0, 0.0)
+    print("accepted")
+except StepInputError as e:
+    print("refused", "not finite" in str(e))
+""")
+    assert out.strip() == "refused True"
+
+
+@pytest.mark.parametrize("module", STEP_MODULES)
+def test_step_path_imports_only_math_and_itself(module):
+    """No numpy, dataclasses or typing where the step runs (DESIGN.md section 3)."""
+    tree = ast.parse((ROOT / "firmware_py" / f"{module}.py").read_text())
+    for node_ in ast.walk(tree):
+        if isinstance(node_, ast.Import):
+            names = [a.name for a in node_.names]
+        elif isinstance(node_, ast.ImportFrom):
+            names = [node_.module]
+        else:
+            continue
+        for n in names:
+            ok = n in ALLOWED_IMPORTS | ALLOWED_EXTRA.get(module, set()) or n.startswith("firmware_py.")
+            assert ok, f"{module}.py imports {n}"
+            if n.startswith("firmware_py."):
+                assert n.split(".")[1] in STEP_MODULES, f"{module}.py imports the host-side {n}"
+
+
+def test_micropython_libm_differs_from_glibc_so_portable_is_needed(node):
+    """Why firmware_py.libm exists: MicroPython's native sin differs from CPython's on some arguments,
+    while the portable functions agree bit for bit on all of them."""
+    import math
+    xs = np.linspace(0.001, 40.0, 2000)
+    data = xs.astype("<f8").tobytes().hex()
+    code = """
+import math, struct, binascii
+from firmware_py import libm
+xs = binascii.unhexlify(%r)
+out = bytearray(len(xs) * 2)
+for i in range(len(xs) // 8):
+    x = struct.unpack_from("<d", xs, 8 * i)[0]
+    struct.pack_into("<dd", out, 16 * i, math.sin(x), libm.sin(x))
+print(binascii.hexlify(out).decode())
+""" % data
+    got = np.frombuffer(bytes.fromhex(run_mp(node, source_files(), code).strip()), dtype="<f8").reshape(-1, 2)
+    from firmware_py import libm
+    native_cpython = np.array([math.sin(x) for x in xs])
+    portable_cpython = np.array([libm.p_sin(x) for x in xs])
+    assert np.sum(got[:, 0] != native_cpython) > 0          # the platforms' libms disagree somewhere
+    assert np.array_equal(got[:, 1], portable_cpython)       # the portable set never does
