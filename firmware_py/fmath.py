@@ -104,13 +104,18 @@ def reaching(s, alpha, beta, phi, lam):
     return r if s >= 0.0 else -r
 
 
-def fal(e, kappa, theta):
-    """Han's fal filter function, eq (18)."""
+def fal_gain(kappa, theta):
+    """The slope 1/theta^(1-kappa) of fal's linear part (constant for given gains: precompute it)."""
+    return 1.0 / pw(theta, 1.0 - kappa)
+
+
+def fal(e, kappa, theta, lin):
+    """Han's fal filter function, eq (18); ``lin`` = fal_gain(kappa, theta)."""
     if e > theta:
         return pw(e, kappa)
     if e < -theta:
         return -pw(-e, kappa)
-    return e / pw(theta, 1.0 - kappa)
+    return e * lin
 
 
 def epsilon_of(alpha, beta, omega):

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any, Mapping
 
-from firmware_py import control, observer
+from firmware_py import control
 from firmware_py.fmath import epsilon_of
 
 
@@ -215,41 +215,31 @@ def _check_dt(dt: Any) -> float:
     return float(dt)
 
 
-def observer_args(gains: ProposedGains, dt: float) -> tuple:
-    """Positional arguments of firmware_py.observer.Ftdo (plain numbers)."""
-    g = gains
-    return (_check_dt(dt),
-            g.alpha3, g.beta3, g.eta3, g.mu3, g.omega3, epsilon_of(g.alpha3, g.beta3, g.omega3),
-            g.alpha4, g.beta4, g.eta4, g.mu4, g.omega4, epsilon_of(g.alpha4, g.beta4, g.omega4),
-            g.delta0, g.delta_d, g.psi0, g.rho, g.k0, g.k1, g.kappa, g.theta,
-            g.delta_star0, g.delta_hat0, g.delta1_0, g.xi0)
-
-
-def _form(gains: ProposedGains) -> int:
-    return observer.LITERAL if gains.observer_form == "literal" else observer.PROOF
-
-
-def make_observer(gains: ProposedGains, dt: float) -> observer.Ftdo:
-    return observer.Ftdo(*observer_args(gains, dt), form=_form(gains))
-
-
 def axis_spec(law: str, gains: Any, dt: float) -> tuple:
-    """The plain-number description of one axis that firmware_py.control.build_axis turns into objects."""
+    """The plain-number description of one axis that firmware_py.control.build_axis turns into an
+    object (the same numbers on every target, MicroPython included)."""
     _check_law(law)
     expected = GAIN_CLASSES[law]
     if not isinstance(gains, expected):
         raise GainError(f"{law} needs {expected.__name__}, got {type(gains).__name__}")
+    dt = _check_dt(dt)
     g = gains
     if law == control.PROPOSED:
         surface = (g.alpha1, g.beta1, g.eta1, g.mu1, g.omega1, epsilon_of(g.alpha1, g.beta1, g.omega1))
-        return ("nftsm", surface, observer_args(g, dt), _form(g), (g.alpha2, g.beta2, g.phi2, g.lambda2), 0.0, 0.0)
+        obs = (g.alpha3, g.beta3, g.eta3, g.mu3, g.omega3, epsilon_of(g.alpha3, g.beta3, g.omega3),
+               g.alpha4, g.beta4, g.eta4, g.mu4, g.omega4, epsilon_of(g.alpha4, g.beta4, g.omega4),
+               g.delta0, g.delta_d, g.psi0, g.rho, g.k0, g.k1, g.kappa, g.theta)
+        form = control.LITERAL if g.observer_form == "literal" else control.PROOF
+        return ("nftsm", (dt, surface, obs, form, (g.alpha2, g.beta2, g.phi2, g.lambda2), 0.0, 0.0,
+                          (g.delta_star0, g.delta_hat0, g.delta1_0, g.xi0)))
     if law == control.NFTSMC1:
-        return ("linear", (g.alpha, g.beta, g.omega), None, 0, None, g.Lambda, g.delta_star + g.nu)
+        return ("linear", ((g.alpha, g.beta, g.omega), g.Lambda, g.delta_star + g.nu))
     surface = (g.alpha, g.beta, g.eta, g.mu, g.omega, epsilon_of(g.alpha, g.beta, g.omega))
-    return ("nftsm", surface, None, 0, None, g.Lambda, g.delta_star + g.nu)
+    return ("nftsm", (dt, surface, None, control.PROOF, (1.0, 1.0, 2.0, 0.5), g.Lambda, g.delta_star + g.nu))
 
 
-def make_axis(law: str, gains: Any, dt: float) -> control.Axis:
+def make_axis(law: str, gains: Any, dt: float):
+    """One axis of ``law`` (firmware_py.control.NftsmAxis or LinearAxis) with ``gains``."""
     return control.build_axis(axis_spec(law, gains, dt))
 
 

@@ -74,7 +74,7 @@ def test_observer_sees_the_applied_voltage():
     c = make_maglev_controller("proposed", 1e-3)
     u = c.step(0.026, 0.0, 0.015, 0.0, -100.0)
     assert c.u_d > UMAX**2 and u == UMAX and c.u_applied == UMAX
-    ob = c.axis.observer
+    ob = c.axis
     v0 = ob.v
     c.step(0.026, 0.0, 0.015, 0.0, -100.0)
     n3 = 0.0  # v_tilde was 0 after priming
@@ -83,7 +83,7 @@ def test_observer_sees_the_applied_voltage():
     c2.step(0.026, 0.0, 0.015, 0.0, 0.0)
     c2.u_applied = 1.0
     c2.step(0.026, 0.0, 0.015, 0.0, 0.0)
-    assert c2.axis.observer.v == pytest.approx(v0 + 1e-3 * (G - GH * 1.0 / 0.026**2), rel=1e-12)
+    assert c2.axis.v == pytest.approx(v0 + 1e-3 * (G - GH * 1.0 / 0.026**2), rel=1e-12)
 
 
 def test_negative_ud_gives_zero_volts():

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from firmware_py import bounds, fmath
-from firmware_py.params import TABLE1, TABLE2, make_observer
+from firmware_py.params import TABLE1, TABLE2, make_axis
 
 
 def settle_time(rate, q0, dt=1e-5, t_max=20.0, tol=1e-7):
@@ -71,7 +71,8 @@ def known_delta(t):
 def run_observer(gains, form, t_end=30.0, dt=1e-3):
     """x1' = x2, x2' = nominal + Delta(t) with a stabilising nominal input; the observer sees the exact x2
     at each sample and the nominal acceleration held over each period."""
-    ob = make_observer(gains.replace(observer_form=form), dt)
+    # The proposed law's axis; its surface sees x = x_r = 0 and does not affect the observer.
+    ob = make_axis("proposed", gains.replace(observer_form=form), dt)
     x1, x2, nominal = 0.1, 0.0, 0.0
     n = int(round(t_end / dt))
     err = np.empty(n)
@@ -79,7 +80,8 @@ def run_observer(gains, form, t_end=30.0, dt=1e-3):
     h = dt / sub
     for k in range(n):
         t = k * dt
-        err[k] = ob.update(x2, nominal) - known_delta(t)
+        ob.eval(0.0, x2, 0.0, 0.0, 0.0, nominal)
+        err[k] = ob.delta_hat - known_delta(t)
         nominal = -4.0 * x1 - 2.0 * x2
         for i in range(sub):  # RK4 with the input held (zero-order hold)
             ti = t + i * h

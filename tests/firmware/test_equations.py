@@ -6,9 +6,9 @@ import pytest
 
 import paper_np as P
 from firmware_py import fmath
-from firmware_py.control import LinearSurface, NftsmSurface
+from firmware_py.control import LinearAxis, NftsmAxis
 from firmware_py.fmath import epsilon_of
-from firmware_py.params import TABLE1, TABLE2, make_observer
+from firmware_py.params import TABLE1, TABLE2, make_axis
 
 RNG = np.random.default_rng(20261212)
 # Errors and rates spanning the rig (um..mm, mm/s..m/s) and beyond (up to 1e2).
@@ -16,6 +16,11 @@ XS = np.concatenate([RNG.normal(0, 1, 400) * 10.0 ** RNG.uniform(-7, 2, 400), [0
 VS = RNG.normal(0, 1, XS.size) * 10.0 ** RNG.uniform(-5, 1, XS.size)
 
 SURFACE_GAINS = [(5.0, 5.0, 0.2, 1.4, 0.8), (5.0, 5.0, 0.9, 1.2, 0.8), (3.0, 7.0, 0.5, 2.0, 0.6)]
+
+
+def nftsm(a, b, eta, mu, w):
+    """The surface (19)/(22) alone: an NftsmAxis without observer (NFTSMC2's form)."""
+    return NftsmAxis(1e-3, (a, b, eta, mu, w, epsilon_of(a, b, w)), lam=1.0, k_sw=1.0)
 
 
 def close(a, b, rtol=1e-11, atol=1e-13):
@@ -39,11 +44,12 @@ def test_logistic_weights_and_eq7(a, b, eta, mu, w):
 
 @pytest.mark.parametrize("a,b,eta,mu,w", SURFACE_GAINS)
 def test_surface_19_and_derivative_22(a, b, eta, mu, w):
-    sf = NftsmSurface(a, b, eta, mu, w, epsilon_of(a, b, w))
+    sf = nftsm(a, b, eta, mu, w)
     nz = XS != 0.0  # (22) as printed is singular at 0; the guard is tested separately
     s, n = [], []
     for xe, xed in zip(XS[nz], VS[nz]):
-        s.append(sf.eval(xe, xed))
+        sf.eval(xe, xed, 0.0, 0.0, 0.0, 0.0)
+        s.append(sf.s)
         n.append(sf.n)
     close(s, P.surface19(XS[nz], VS[nz], a, b, eta, mu, w))
     close(n, P.terms22(XS[nz], VS[nz], a, b, eta, mu, w), rtol=1e-10)
@@ -51,11 +57,12 @@ def test_surface_19_and_derivative_22(a, b, eta, mu, w):
 
 def test_surface_47():
     a, b, w = 5.0, 5.0, 0.8
-    sf = LinearSurface(a, b, w)
+    sf = LinearAxis((a, b, w), 1.0, 1.0)
     nz = XS != 0.0
     s, n = [], []
     for xe, xed in zip(XS[nz], VS[nz]):
-        s.append(sf.eval(xe, xed))
+        sf.eval(xe, xed, 0.0, 0.0, 0.0, 0.0)
+        s.append(sf.s)
         n.append(sf.n)
     close(s, P.surface47(XS[nz], VS[nz], a, b, w))
     close(n, P.terms47(XS[nz], VS[nz], a, b, w))
@@ -74,7 +81,8 @@ def test_reaching_law_26_with_exponent_switch(phi, lam):
 
 def test_fal_18():
     for kappa, theta in ((0.8, 0.7), (0.9, 0.7), (0.5, 0.1)):
-        close([fmath.fal(e, kappa, theta) for e in XS], P.fal18(XS, kappa, theta))
+        lin = fmath.fal_gain(kappa, theta)
+        close([fmath.fal(e, kappa, theta, lin) for e in XS], P.fal18(XS, kappa, theta))
 
 
 @pytest.mark.parametrize("preset", [TABLE2["proposed"], TABLE1["proposed"]])
@@ -94,10 +102,10 @@ def test_observer_update_11_12_17_18(preset):
     d1 = RNG.uniform(0, 2, n)
     got = np.zeros((n, 5))
     for i in range(n):
-        ob = make_observer(g, dt)
+        ob = make_axis("proposed", g, dt)
         ob.primed = True
         ob.v, ob.v_tilde, ob.delta_hat, ob.delta_star, ob.xi, ob.delta1 = v0[i], vt0[i], dhat[i], dstar[i], xi[i], d1[i]
-        ob.update(x2[i], nominal[i])
+        ob.eval(0.0, x2[i], 0.0, 0.0, 0.0, nominal[i])
         got[i] = ob.delta_hat, ob.delta_star, ob.xi, ob.delta1, ob.varpi
     n3 = P.rate7(vt0, g.alpha3, g.beta3, g.eta3, g.mu3, g.omega3)
     v1 = v0 + dt * (nominal + dhat - n3)                         # (11)
@@ -118,21 +126,22 @@ def test_observer_update_11_12_17_18(preset):
 def test_guard_of_the_singular_power_and_huge_inputs():
     """|x_e|^(omega-1) at x_e = 0, huge errors and huge velocities: finite everywhere, and equal to the
     printed formula evaluated at the 1 nm floor where the guard acts."""
-    for sf in (NftsmSurface(5.0, 5.0, 0.2, 1.4, 0.8, 1.0), LinearSurface(5.0, 5.0, 0.8)):
+    for sf in (nftsm(5.0, 5.0, 0.2, 1.4, 0.8), LinearAxis((5.0, 5.0, 0.8), 1.0, 1.0),
+               make_axis("proposed", TABLE2["proposed"], 1e-3)):
         for xe, xed in ((0.0, 0.0), (0.0, 1.0), (0.0, -1e300), (1e300, 1e300), (-1e300, 1e300),
                         (1e-300, 1.0), (5e-324, -3.0), (1e12, 0.0), (0.0, 1e12)):
-            s = sf.eval(xe, xed)
-            assert math.isfinite(s) and math.isfinite(sf.n), (type(sf).__name__, xe, xed, s, sf.n)
+            w = sf.eval(xe, xed, 0.0, 0.0, 0.0, 0.0)
+            assert math.isfinite(sf.s) and math.isfinite(sf.n) and math.isfinite(w), (type(sf).__name__, xe, xed)
     # Above the floor the guard is the printed formula; at 0 the singular factor is replaced by 0 and
     # in between it rises linearly to XE_FLOOR^(omega-1), never beyond.
-    sf = LinearSurface(5.0, 5.0, 0.8)
-    sf.eval(2 * fmath.XE_FLOOR, 1.0)
+    sf = LinearAxis((5.0, 5.0, 0.8), 1.0, 1.0)
+    sf.eval(2 * fmath.XE_FLOOR, 1.0, 0.0, 0.0, 0.0, 0.0)
     close(sf.n, P.terms47(np.array([2 * fmath.XE_FLOOR]), np.array([1.0]), 5.0, 5.0, 0.8)[0])
-    sf.eval(0.0, 1.0)
+    sf.eval(0.0, 1.0, 0.0, 0.0, 0.0, 0.0)
     assert sf.n == 5.0
     cap = 5.0 + 5.0 * 0.8 * fmath.XE_FLOOR ** -0.2
     for xe in np.linspace(0, fmath.XE_FLOOR, 11):
-        sf.eval(xe, 1.0)
+        sf.eval(xe, 1.0, 0.0, 0.0, 0.0, 0.0)
         assert 5.0 <= sf.n <= cap * (1 + 1e-12)
     assert all(math.isfinite(fmath.lemma1_rate(q, 3.0, 3.0, 0.8, 1.2, 0.8, 1.0)) for q in (1e300, -1e300, 5e-324))
     assert all(math.isfinite(fmath.reaching(s, 50.0, 10.0, 1.6, 0.8)) for s in (1e300, -1e300))

@@ -16,7 +16,7 @@ import golden
 ROOT = Path(__file__).resolve().parents[2]
 HERE = Path(__file__).parent
 # The modules a target needs for the control period (the step path).
-STEP_MODULES = ("libm", "fmath", "observer", "control", "differentiator", "reference", "period")
+STEP_MODULES = ("libm", "fmath", "control", "differentiator", "reference", "period")
 ALLOWED_IMPORTS = {"math", "array"}
 # libm reads sys.implementation and, on CPython only, os.environ to choose its set once at import.
 ALLOWED_EXTRA = {"libm": {"sys", "os"}}
@@ -79,7 +79,7 @@ def test_micropython_refuses_nan_like_cpython(node):
     out = run_mp(node, source_files(), """
 from firmware_py import control
 from firmware_py.control import StepInputError
-ctrl = control.MaglevController("nftsmc1", control.build_axis(("linear", (5.0, 5.0, 0.8), None, 0, None, 50.0, 5.1)), 0.001, 1.36884e-3, 9.81, 4.5)
+ctrl = control.MaglevController("nftsmc1", control.build_axis(("linear", ((5.0, 5.0, 0.8), 50.0, 5.1))), 0.001, 1.36884e-3, 9.81, 4.5)
 try:
     ctrl.step(float("nan"), 0.0, 0.015, 0.0, 0.0)
     print("accepted")

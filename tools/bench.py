@@ -1,0 +1,190 @@
+"""``maglev bench``: measured figures, printed and written as JSON.
+
+Every timing is a median over repeated loops, and every comparison is a ratio within one run (the
+machine is shared and noisy). Keys:
+
+* ``controller_step_us``: per controller, one ``step()`` (observer + surface + law), fed the golden
+  trace's recorded positions with the differentiator and reference precomputed;
+* ``period_us``: per controller, the whole firmware period (differentiator + reference + step);
+* ``simple_pid_step_us``: simple-pid's ``PID.__call__(x, dt=dt)`` (its fixed-rate form, like ours:
+  the period is given, not read from a clock) on the same samples in the same run, and
+  ``step_ratio_vs_simple_pid`` per controller (goal for the proposed law: <= 2.5);
+  ``simple_pid_clock_step_us`` / ``step_ratio_vs_simple_pid_clock``: the same against
+  ``PID.__call__(x)``, which reads time.monotonic() instead;
+* ``experiment_realtime_factor``: simulated seconds per wall second of one controller (proposed) on
+  sim://maglev at dt = 1 ms, full ControlPeriod with logging (goal >= 50);
+* ``differentiator``: velocity RMS error of the candidates on the rig's 12-bit noisy sensor;
+* ``link_rtt_us``: round trips over the HIL links (tools.hil_cmd.bench_link), when available.
+"""
+from __future__ import annotations
+
+import json
+import math
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+from firmware_py import control, libm
+from firmware_py.differentiator import FilteredDifference, Levant
+from firmware_py.params import make_maglev_controller
+from firmware_py.reference import Reference
+
+DT = 1e-3
+
+
+def add_arguments(p):
+    p.add_argument("--out", help="write the JSON here as well")
+    p.add_argument("--repeats", type=int, default=15, help="timed loops per figure (default 15)")
+    p.add_argument("--no-link", action="store_true", help="skip the HIL link round trips")
+    p.add_argument("--realtime-seconds", type=float, default=10.0,
+                   help="simulated seconds for experiment_realtime_factor (default 10)")
+
+
+def _samples(n=4000, seed=0):
+    """Recorded closed-loop positions (the golden trace's source: a case 1 run on sim://maglev)."""
+    from tools.experiment import run_controller
+    log = run_controller("proposed", case=1, duration=n * DT, dt=DT, seed=seed)
+    return [float(x) for x in log[:, 2]]
+
+
+def _inputs(hs):
+    d, r = FilteredDifference(DT), Reference(1)
+    rows = []
+    for k, h in enumerate(hs):
+        hd = d.step(h)
+        hr = r.eval(k * DT)
+        rows.append((h, hd, hr, r.rd, r.rdd))
+    return rows
+
+
+def bench_steps(repeats=15):
+    import simple_pid
+
+    hs = _samples()
+    rows = _inputs(hs)
+    n = len(rows)
+    pid = simple_pid.PID(2.0, 0.5, 0.01, setpoint=0.015, sample_time=None)  # compute on every call
+
+    def run_pid_dt():
+        p = pid
+        for h in hs:
+            p(h, dt=DT)
+
+    def run_pid_clock():
+        p = pid
+        for h in hs:
+            p(h)
+
+    def run_step(law):
+        c = make_maglev_controller(law, DT)
+        step = c.step
+        for h, hd, hr, hrd, hrdd in rows:
+            step(h, hd, hr, hrd, hrdd)
+
+    def run_period(law):
+        c = make_maglev_controller(law, DT)
+        d, r = FilteredDifference(DT), Reference(1)
+        step, dstep, reval = c.step, d.step, r.eval
+        k = 0
+        for h in hs:
+            hr = reval(k * DT)
+            step(h, dstep(h), hr, r.rd, r.rdd)
+            k += 1
+
+    jobs = {"pid_dt": run_pid_dt, "pid_clock": run_pid_clock}
+    for law in control.LAWS:
+        jobs["step:" + law] = lambda law=law: run_step(law)
+        jobs["period:" + law] = lambda law=law: run_period(law)
+    # Round-robin: every figure sees the same machine load; each is the median of its loops.
+    times = {k: [] for k in jobs}
+    for fn in jobs.values():
+        fn()  # warm-up
+    for _ in range(repeats):
+        for k, fn in jobs.items():
+            t0 = time.perf_counter()
+            fn()
+            times[k].append(time.perf_counter() - t0)
+    us = {k: statistics.median(v) / n * 1e6 for k, v in times.items()}
+    out = {"controller_step_us": {law: us["step:" + law] for law in control.LAWS},
+           "period_us": {law: us["period:" + law] for law in control.LAWS},
+           "simple_pid_step_us": us["pid_dt"],
+           "simple_pid_clock_step_us": us["pid_clock"]}
+    out["step_ratio_vs_simple_pid"] = {law: out["controller_step_us"][law] / us["pid_dt"] for law in control.LAWS}
+    out["step_ratio_vs_simple_pid_clock"] = {law: out["controller_step_us"][law] / us["pid_clock"]
+                                             for law in control.LAWS}
+    out["libm"] = libm.NAME
+    return out
+
+
+def bench_realtime(seconds=10.0):
+    from tools.experiment import run_controller
+    t0 = time.perf_counter()
+    run_controller("proposed", case=1, duration=seconds, dt=DT, seed=0)
+    wall = time.perf_counter() - t0
+    return {"experiment_realtime_factor": seconds / wall, "experiment_wall_s": wall,
+            "experiment_simulated_s": seconds}
+
+
+def differentiator_comparison(seed=0, seconds=20.0):
+    """Velocity RMS error [m/s] of the candidates on the rig's sensor (200 V/m, 2 mV noise, 12-bit at
+    +-5 V) along the case 1 reference (43); the first 0.5 s (filter start-up) is excluded."""
+    n = int(round(seconds / DT))
+    ref = Reference(1)
+    h = np.empty(n)
+    v = np.empty(n)
+    for k in range(n):
+        h[k] = ref.eval(k * DT)
+        v[k] = ref.rd
+    rng = np.random.default_rng(seed)
+    volts = -2.6 + 200.0 * h + rng.normal(0.0, 0.002, n)
+    code = np.clip(np.floor((volts + 5.0) / 10.0 * 4095 + 0.5), 0, 4095)
+    meas = (-5.0 + code * 10.0 / 4095 + 2.6) / 200.0
+    cands = {"filtered_difference_20hz": FilteredDifference(DT, 20.0),
+             "filtered_difference_40hz": FilteredDifference(DT, 40.0),
+             "filtered_difference_80hz": FilteredDifference(DT, 80.0),
+             "levant_L10": Levant(DT, 10.0), "levant_L100": Levant(DT, 100.0), "levant_L1000": Levant(DT, 1000.0)}
+    out = {}
+    m = np.arange(n) * DT >= 0.5
+    for name, d in cands.items():
+        est = np.array([d.step(float(x)) for x in meas])
+        out[name] = float(np.sqrt(np.mean((est[m] - v[m]) ** 2)))
+    return out
+
+
+def bench_links():
+    try:
+        from tools.hil_cmd import bench_link
+    except ImportError as exc:
+        return {"error": f"HIL links not available: {exc}"}
+    return bench_link()
+
+
+def run_all(repeats=15, link=True, realtime_seconds=10.0):
+    res = {"machine": {"cores": __import__("os").cpu_count(), "python": __import__("platform").python_version()}}
+    res.update(bench_steps(repeats))
+    res.update(bench_realtime(realtime_seconds))
+    res["differentiator_velocity_rms_m_per_s"] = differentiator_comparison()
+    if link:
+        res["link_rtt_us"] = bench_links()
+    return res
+
+
+def main(args):
+    if args.repeats < 3:
+        from tools.cli import UsageError
+        raise UsageError("--repeats must be at least 3 (the figures are medians)")
+    res = run_all(args.repeats, not args.no_link, args.realtime_seconds)
+    text = json.dumps(res, indent=2)
+    print(text)
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(text + "\n")
+    r = res["step_ratio_vs_simple_pid"]["proposed"]
+    rc = res["step_ratio_vs_simple_pid_clock"]["proposed"]
+    print(f"proposed step {res['controller_step_us']['proposed']:.2f} us = {r:.2f}x simple-pid's "
+          f"PID(x, dt) ({res['simple_pid_step_us']:.2f} us), {rc:.2f}x PID(x) "
+          f"({res['simple_pid_clock_step_us']:.2f} us); experiment {res['experiment_realtime_factor']:.0f}x real time",
+          flush=True)
+    return 0 if math.isfinite(r) else 1
