@@ -4,15 +4,19 @@ Two candidates, same interface (``step(h)`` returns the velocity estimate and le
 position in ``h`` and the velocity in ``v``):
 
 * ``FilteredDifference``: a critically damped second-order low-pass whose internal rate state is the
-  velocity, i.e. the backward difference seen through that filter. Discretised exactly (zero-order
-  hold), so it is stable for any bandwidth. Linear: quantisation steps become small smooth ramps.
+  velocity, i.e. the backward difference seen through that filter. Discretised exactly with the
+  newest sample held over the period just ended (no added delay), so it is stable for any bandwidth;
+  the price is a velocity scale error on ramps of about wT/48 (0.52 % at 40 Hz and 1 ms, measured
+  in tests/experiment/test_differentiator_choice.py). A first-order-hold discretisation removes that
+  bias but adds half a sample of lag, which cost the baselines 25 % more tracking error in the
+  closed loop. Linear: quantisation steps become small smooth ramps.
 * ``Levant``: Levant's robust exact differentiator (2nd order), explicit Euler at dt. Exact for
   noise-free signals with |h'''| <= L, but its relay terms turn every 12 um quantisation step into a
   velocity burst whose size grows with L.
 
-The choice (``FilteredDifference`` at 40 Hz) was made by measurement: ``maglev bench`` prints the
-velocity RMS error of both on the rig's 12-bit, 2 mV-noise sensor along the case-1 trajectory, and
-tests/firmware/test_differentiator.py holds the comparison.
+The choice (``FilteredDifference`` at 40 Hz) was made by measurement in the closed loop on the rig's
+12-bit, 2 mV-noise sensor: ``maglev bench`` prints each candidate's tracking error and chattering
+(``differentiator_closed_loop``), and tests/experiment/test_differentiator_choice.py holds it.
 """
 import math
 

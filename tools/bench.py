@@ -13,7 +13,7 @@ machine is shared and noisy). Keys:
   ``PID.__call__(x)``, which reads time.monotonic() instead;
 * ``experiment_realtime_factor``: simulated seconds per wall second of one controller (proposed) on
   sim://maglev at dt = 1 ms, full ControlPeriod with logging (goal >= 50);
-* ``differentiator``: velocity RMS error of the candidates on the rig's 12-bit noisy sensor;
+* ``differentiator_closed_loop``: the velocity candidates in the proposed controller's loop;
 * ``link_rtt_us``: round trips over the HIL links (tools.hil_cmd.bench_link), when available.
 """
 from __future__ import annotations
@@ -127,29 +127,29 @@ def bench_realtime(seconds=10.0):
             "experiment_simulated_s": seconds}
 
 
-def differentiator_comparison(seed=0, seconds=20.0):
-    """Velocity RMS error [m/s] of the candidates on the rig's sensor (200 V/m, 2 mV noise, 12-bit at
-    +-5 V) along the case 1 reference (43); the first 0.5 s (filter start-up) is excluded."""
-    n = int(round(seconds / DT))
-    ref = Reference(1)
-    h = np.empty(n)
-    v = np.empty(n)
-    for k in range(n):
-        h[k] = ref.eval(k * DT)
-        v[k] = ref.rd
-    rng = np.random.default_rng(seed)
-    volts = -2.6 + 200.0 * h + rng.normal(0.0, 0.002, n)
-    code = np.clip(np.floor((volts + 5.0) / 10.0 * 4095 + 0.5), 0, 4095)
-    meas = (-5.0 + code * 10.0 / 4095 + 2.6) / 200.0
-    cands = {"filtered_difference_20hz": FilteredDifference(DT, 20.0),
-             "filtered_difference_40hz": FilteredDifference(DT, 40.0),
-             "filtered_difference_80hz": FilteredDifference(DT, 80.0),
-             "levant_L10": Levant(DT, 10.0), "levant_L100": Levant(DT, 100.0), "levant_L1000": Levant(DT, 1000.0)}
+CANDIDATES = {
+    "filtered_difference_20hz": lambda: FilteredDifference(DT, 20.0),
+    "filtered_difference_40hz": lambda: FilteredDifference(DT, 40.0),
+    "filtered_difference_80hz": lambda: FilteredDifference(DT, 80.0),
+    "levant_L10": lambda: Levant(DT, 10.0),
+    "levant_L100": lambda: Levant(DT, 100.0),
+    "levant_L1000": lambda: Levant(DT, 1000.0),
+}
+
+
+def differentiator_comparison(seconds=24.0, seed=0):
+    """Each candidate in the loop of the proposed controller on sim://maglev (case 1, the rig's 12-bit,
+    2 mV-noise sensor), through lift-off and into stage 2: tracking RMS over [2, 20) and [22, end) s
+    and chattering. The velocity estimate cannot be scored against the truth in the log, so the
+    closed loop it produces is the measure (DESIGN.md 6.8)."""
+    from tools.experiment import compute_metrics, run_controller
     out = {}
-    m = np.arange(n) * DT >= 0.5
-    for name, d in cands.items():
-        est = np.array([d.step(float(x)) for x in meas])
-        out[name] = float(np.sqrt(np.mean((est[m] - v[m]) ** 2)))
+    for name, make in CANDIDATES.items():
+        log = run_controller("proposed", case=1, duration=seconds, dt=DT, seed=seed, differentiator=make())
+        m = compute_metrics("proposed", log, 40.0)   # paper windows, clipped by the shorter run
+        out[name] = {"rms_error_m_stage1": m["rms_error_m"]["stage1"], "rms_error_m_stage2": m["rms_error_m"]["stage2"],
+                     "max_error_m_stage2": m["max_error_m"]["stage2"], "chattering_v_per_s": m["chattering_v_per_s"],
+                     "convergence_time_s": m["convergence_time_s"]}
     return out
 
 
@@ -165,7 +165,7 @@ def run_all(repeats=15, link=True, realtime_seconds=10.0):
     res = {"machine": {"cores": __import__("os").cpu_count(), "python": __import__("platform").python_version()}}
     res.update(bench_steps(repeats))
     res.update(bench_realtime(realtime_seconds))
-    res["differentiator_velocity_rms_m_per_s"] = differentiator_comparison()
+    res["differentiator_closed_loop"] = differentiator_comparison()
     if link:
         res["link_rtt_us"] = bench_links()
     return res

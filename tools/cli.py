@@ -26,7 +26,6 @@ SUBCOMMANDS = {
     "check": ("tools.check", "open a DAQ, read the configured channels (volts and metres), write 0 V"),
     "robot": ("tools.robot", "run the 3-DOF manipulator simulation (paper Section IV.A)"),
     "bench": ("tools.bench", "benchmark the controller step, the experiment and the links; write JSON"),
-    "demo": ("tools.demo", "a short closed-loop demo of the controller core on the nominal model"),
 }
 
 

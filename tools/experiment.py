@@ -68,8 +68,9 @@ def load_gains(path):
 
 
 def run_controller(law, *, case=1, daq="sim://maglev", duration=PAPER_DURATION, dt=1e-3, seed=0, rig=None,
-                   gains=None, observer_form=None, daq_kwargs=None, truth=True):
-    """Run one controller in lockstep for ``duration`` s; returns the log as an (N, 10) array."""
+                   gains=None, observer_form=None, daq_kwargs=None, truth=True, differentiator=None):
+    """Run one controller in lockstep for ``duration`` s; returns the log as an (N, 10) array.
+    ``differentiator`` replaces the default FilteredDifference(dt, 40 Hz) (for comparisons)."""
     rig = rig if rig is not None else load_rig(None)
     n = int(round(duration / dt))
     if n < 1:
@@ -87,7 +88,8 @@ def run_controller(law, *, case=1, daq="sim://maglev", duration=PAPER_DURATION, 
         if truth and dev.truth() is None:
             raise UsageError(f"{daq}: this DAQ has no truth channel (a real card); experiments need an "
                              "emulated rig. Use `maglev run` on real hardware")
-        period = ControlPeriod(dev, ctrl, Reference(case), FilteredDifference(dt, DIFF_CUTOFF_HZ),
+        diff = differentiator if differentiator is not None else FilteredDifference(dt, DIFF_CUTOFF_HZ)
+        period = ControlPeriod(dev, ctrl, Reference(case), diff,
                                rig.calibration, dev.sensor_channel, dev.coil_channel, log=log, truth=truth,
                                h_window=(rig.safety.h_min_m, rig.safety.h_max_m))
         step = period.step
@@ -124,7 +126,8 @@ def compute_metrics(law, log, duration, u_max=4.5, gains=None):
     out["rms_error_m"] = rms
     out["max_error_m"] = mx
     m = t >= w["settle"]
-    span = duration - w["settle"]
+    end = t[-1] + (t[1] - t[0] if len(t) > 1 else 0.0)    # = duration for a complete log
+    span = end - w["settle"]
     out["chattering_v_per_s"] = float(np.sum(np.abs(np.diff(u[m]))) / span) if m.sum() > 1 and span > 0 else None
     m1 = t >= w["observer"]
     out["saturation_fraction"] = float(np.mean((u[m1] <= 0.0) | (u[m1] >= u_max))) if m1.any() else None
