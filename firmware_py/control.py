@@ -31,7 +31,7 @@ The observer's sliding variable varpi has two forms (DESIGN.md section 6.1):
 """
 import math
 
-from firmware_py.fmath import BIG, XE_FLOOR, fal_gain
+from firmware_py.fmath import BIG, XE_FLOOR, clip, fal_gain
 from firmware_py.libm import exp, pw
 
 _sqrt = math.sqrt   # IEEE-754 correctly rounded: the same bits on every target
@@ -232,16 +232,8 @@ class LinearAxis:
         self.n = 0.0
 
     def eval(self, x, xd, xr, xrd, xrdd, nominal):
-        xe = x - xr
-        xed = xd - xrd
-        if xe > BIG:
-            xe = BIG
-        elif xe < -BIG:
-            xe = -BIG
-        if xed > BIG:
-            xed = BIG
-        elif xed < -BIG:
-            xed = -BIG
+        xe = clip(x - xr)
+        xed = clip(xd - xrd)
         ax = xe if xe >= 0.0 else -xe
         p = pw(ax, self.omega)
         n = (self.alpha + self.bw * p / (ax if ax > XE_FLOOR else XE_FLOOR)) * xed
