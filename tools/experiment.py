@@ -262,10 +262,11 @@ def plot_experiment(out, logs, case):
 
     fig, ax = plt.subplots(figsize=(9, 4))
     for law, log in logs.items():
-        style = "-" if law == control.PROPOSED else "--"
-        lab = labels[law] + ("" if law == control.PROPOSED else ": fixed switching gain Delta* + nu")
-        ax.plot(log[:, 0], log[:, 8], style, color=colours[law], lw=0.8, label=lab)
-    ax.set_title(f"Fig 16: adaptive gain Delta*(t) (17), case {case}")
+        if law == control.PROPOSED:
+            ax.plot(log[:, 0], log[:, 8], color=colours[law], lw=0.8, label=labels[law] + ": Delta*(t)")
+    # The baselines' fixed switching gain Delta* + nu multiplies sgn(s) (an acceleration, m/s^2); it is
+    # not the adaptive bound on |dDelta/dt| (m/s^3), so it is not drawn on these axes.
+    ax.set_title(f"Fig 16: adaptive gain Delta*(t) of (17), case {case} (the baselines have none)")
     finish(fig, ax, "fig16_adaptive_gain.png", "Delta* [m/s^3]")
 
 
