@@ -1,0 +1,342 @@
+"""``hil-serial:<pyserial port or URL>``: the emulated rig in another process, over framed serial.
+
+    hil-serial:/dev/pts/5?timeout=0.1&truth=1&reset=1
+
+The emulator (``maglev hil serve --link serial``) prints the URL to open. Options (besides the common
+ones of drivers.base):
+
+    timeout=S       deadline for the sample that answers a coil command (lockstep) or for the next
+                    streamed sample (realtime), s. Default: 0.003 (three 1 ms periods) against a
+                    realtime emulator; 0.1 in lockstep, where no deadline is physical and a loaded
+                    machine may pause a process for milliseconds. A dead emulator on a pty is seen
+                    at once either way (hangup). A sample missing at the deadline raises
+                    DaqTimeoutError naming the link; the held value is never silently repeated.
+    open_timeout=S  deadline for the emulator's first answer when opening (default 2)
+    truth=0|1       ask for the truth message after each sample (default 1; truth() then returns None)
+    reset=0|1       reset the emulated rig when opening (default 1): every open starts at t = 0
+    seed=N, case=N  reset with this seed / select this disturbance case when opening
+
+Lockstep (the emulator's default mode): write_ao on the coil channel sends the command and waits for
+the next period's sample; read_ai returns the held sample (an AI channel or range not yet in the
+sample is requested from the emulator once, then streamed). Realtime: read_ai waits for a sample newer
+than the one it last returned for that channel. The link carries no digital lines: DO is kept here
+and DI reads it back (a loopback, as on sim://).
+
+Counters in daq.stats: timeouts, crc_errors, seq_gaps, stale_samples, frames_ok, short_frames,
+bad_version, unknown_type, bad_payload, framing_errors, frames_tx, link_errors, watchdog_flags.
+"""
+from __future__ import annotations
+
+import errno
+import os
+import select
+import time
+
+from hil import wire
+from hil.maglev import Truth
+from hil.wire import Sample, Status, TruthMsg
+
+from .base import DAQ
+from .board import PCI1711
+from .errors import DaqLinkError, DaqTimeoutError, DaqValueError
+
+
+def _flag(text: str) -> bool:
+    if text in ("1", "true", "yes", "on"):
+        return True
+    if text in ("0", "false", "no", "off"):
+        return False
+    raise ValueError("expected 0 or 1")
+
+
+def _positive(text: str) -> float:
+    x = float(text)
+    if not x > 0.0 or x == float("inf"):
+        raise ValueError("must be a positive number of seconds")
+    return x
+
+
+LINK_OPTIONS = {"timeout": _positive, "open_timeout": _positive, "truth": _flag, "reset": _flag,
+                "seed": int, "case": int}
+
+LOCKSTEP_TIMEOUT = 0.1     # s, default deadline against a lockstep emulator
+REALTIME_TIMEOUT = 0.003   # s, three 1 ms periods, against a realtime one
+_LINK_STATS = ("timeouts", "stale_samples", "frames_tx", "link_errors", "watchdog_flags")
+
+
+class LinkDAQ(DAQ):
+    """What both HIL links share: the held sample, lockstep/realtime waiting, truth, counters.
+
+    A subclass provides _send_command, _send_control, _poll(timeout) (process what arrives, raising
+    DaqLinkError if the link is gone) and _close_link, and calls _start() at the end of __init__.
+    """
+
+    url_options = LINK_OPTIONS
+    link_name = ""
+
+    def _setup(self, *, timeout, open_timeout, truth, reset, seed, case, decoder_stats):
+        for name, v in (("timeout", timeout), ("open_timeout", open_timeout)):
+            if v is None and name == "timeout":
+                continue
+            if not (isinstance(v, (int, float)) and v > 0.0):
+                raise DaqValueError(f"{self.url}: {name} must be a positive number of seconds, got {v!r}")
+        if seed is not None and (not isinstance(seed, int) or seed < 0):
+            raise DaqValueError(f"{self.url}: seed must be a non-negative integer, got {seed!r}")
+        if case is not None and case not in (0, 1, 2):
+            raise DaqValueError(f"{self.url}: case must be 0, 1 or 2, got {case!r}")
+        self._timeout_given = timeout
+        self.timeout = float(timeout) if timeout is not None else LOCKSTEP_TIMEOUT
+        self.open_timeout = float(open_timeout)
+        self._want_truth = bool(truth)
+        self._reset = bool(reset)
+        self._seed = seed
+        self._case = case
+        # One dict for everything: the decoder counts straight into daq.stats.
+        self.stats.update(decoder_stats)
+        for k in _LINK_STATS:
+            self.stats[k] = 0
+        self._held = {}            # channel -> (range index, code) of the held sample
+        self._period = -1          # its period index
+        self._consumed = set()     # realtime: channels already returned from the held sample
+        self._truth_msg = None
+        self._opening = False      # during the handshake (see _start)
+        self.status = None         # the emulator's last Status
+        self.realtime = False
+        self._do = 0
+
+    # ------------------------------------------------------------------------- messages in
+    def _on_message(self, msg) -> None:
+        cls = msg.__class__
+        if cls is Sample:
+            p = msg.period
+            if self._opening:
+                # Whatever the emulator still sent to a previous session may come first; the reset's
+                # period-0 sample then counts, older or not.
+                if p == 0:
+                    self._reset_seen = True
+                    self._status_after = False
+                if p != self._period:
+                    self._period = p
+                    self._held = {}
+            if p > self._period:
+                self._period = p
+                self._held = {ch: (rng, code) for ch, rng, code in msg.codes}
+                self._consumed.clear()
+            elif p == self._period:  # the answer to an AI channel request: same period, more channels
+                for ch, rng, code in msg.codes:
+                    self._held[ch] = (rng, code)
+            else:
+                self.stats["stale_samples"] += 1
+        elif cls is TruthMsg:
+            self._truth_msg = msg
+        elif cls is Status:
+            old = self.status
+            self.status = msg
+            self._status_after = True
+            self.realtime = bool(msg.flags & wire.FLAG_REALTIME)
+            if msg.flags & wire.FLAG_WATCHDOG and not (old and old.flags & wire.FLAG_WATCHDOG):
+                self.stats["watchdog_flags"] += 1
+
+    def _wait(self, done, what: str, timeout: float | None = None) -> None:
+        """Poll the link until done() or the deadline; DaqTimeoutError names the link and the wait."""
+        if done():
+            return
+        t = self.timeout if timeout is None else timeout
+        deadline = time.monotonic() + t
+        while True:
+            self._poll(deadline - time.monotonic())
+            if done():
+                return
+            if time.monotonic() >= deadline:
+                self.stats["timeouts"] += 1
+                raise DaqTimeoutError(f"{self.link_name}: no {what} within {t * 1e3:.3g} ms "
+                                      f"(emulator stopped, stalled or unreachable?)")
+
+    # ------------------------------------------------------------------------- the DAQ hooks
+    def _start(self) -> None:
+        """Handshake: configure the sensor channel, truth, reset; wait for the emulator's answer."""
+        # Reset first: its period-0 sample is then the first one we hold, and the channel request
+        # that follows answers in the same period.
+        ch = self.sensor_channel
+        resetting = self._reset or self._case is not None or self._seed is not None
+        self._opening = True
+        self._reset_seen = not resetting
+        self._status_after = False
+        if self._case is not None:
+            self._send_control(wire.OP_CASE, self._case)
+        if self._reset or self._seed is not None:
+            self._send_control(wire.OP_RESET, -1 if self._seed is None else self._seed)
+        self._send_control(wire.OP_AI_CONFIG, wire.ai_config_arg(ch, self._ai_cfg[ch][0]))
+        self._send_control(wire.OP_TRUTH, int(self._want_truth))
+        self._send_control(wire.OP_STATUS, 0)
+        r = self._ai_cfg[ch][0]
+        self._wait(lambda: self._reset_seen and self._status_after and self._held.get(ch, (None,))[0] == r,
+                   "answer to the opening handshake", self.open_timeout)
+        self._opening = False
+        if self._timeout_given is None:
+            self.timeout = REALTIME_TIMEOUT if self.realtime else LOCKSTEP_TIMEOUT
+
+    def _read_ai_code(self, channel: int, range_index: int, aref: int) -> int:
+        held = self._held.get(channel)
+        if held is None or held[0] != range_index:
+            self._send_control(wire.OP_AI_CONFIG, wire.ai_config_arg(channel, range_index))
+            self._wait(lambda: self._held.get(channel, (None,))[0] == range_index,
+                       f"sample of AI {channel} (range index {range_index})")
+            held = self._held[channel]
+        if self.realtime:
+            if channel in self._consumed:
+                p = self._period
+                self._wait(lambda: self._period > p, f"new sample of AI {channel}")
+                held = self._held.get(channel, held)
+            self._consumed.add(channel)
+        return held[1]
+
+    def _write_ao_code(self, channel: int, range_index: int, code: int) -> None:
+        self._send_command(channel, code, range_index)
+        if channel == self.coil_channel and not self.realtime:
+            p = self._period
+            self._wait(lambda: self._period > p, f"sample of period {p + 1} after the coil command")
+
+    def _read_di(self) -> int:
+        return self._do  # no digital lines on the link: DI reads back DO, as on sim://
+
+    def _write_do(self, mask: int) -> None:
+        self._do = mask
+
+    def _truth(self):
+        if not self._want_truth:
+            return None
+        m = self._truth_msg
+        if m is None or m.period != self._period:
+            self._wait(lambda: self._truth_msg is not None and self._truth_msg.period == self._period,
+                       f"truth of period {self._period}")
+            m = self._truth_msg
+        return Truth(m.t, m.h, m.h_dot, m.delta_true, m.u_applied, m.d)
+
+    def _safe_state(self) -> None:
+        """0 V on every AO channel, coil first, without waiting for the answer: the link may be why
+        we are closing, and the emulator's watchdog covers a lost frame.
+
+        If the link had already failed (the emulator closed it: that error reached the caller), a
+        failed 0 V write is counted (io_errors) but not raised again: there is no coil behind a closed
+        link, and the emulator drove its own to 0 V when its peer went away. Raising here would only
+        hide the first error and stop the caller from keeping its log."""
+        ao = self.board.ao
+        failed_before = self.stats["link_errors"] > 0
+        first_error = None
+        for ch in [self.coil_channel] + [c for c in range(ao.n_channels) if c != self.coil_channel]:
+            r = self._ao_cfg[ch]
+            try:
+                self._send_command(ch, ao.from_phys(0.0, r), r)
+                self.stats["safe_state_writes"] += 1
+            except DaqLinkError as exc:
+                self.stats["io_errors"] += 1
+                first_error = first_error or exc
+        if first_error is not None:
+            if failed_before:
+                return
+            raise first_error
+        # Take the emulator's answer to the coil's 0 V, so that nothing of this session is left in the
+        # port for the next one; a silent link is not an error here.
+        p = self._period
+        try:
+            self._wait(lambda: self._period > p, "answer to 0 V")
+        except (DaqTimeoutError, DaqLinkError):
+            pass
+
+    def _close(self) -> None:
+        self._close_link()
+
+
+class HilSerialDAQ(LinkDAQ):
+    """The framed serial link (hil.wire) over any pyserial port: a pty from the emulator, a USB-serial
+    adapter, socket://host:port, ..."""
+
+    scheme = "hil-serial"
+
+    def __init__(self, target: str, *, timeout: float | None = None, open_timeout: float = 2.0, truth: bool = True,
+                 reset: bool = True, seed: int | None = None, case: int | None = None, **common):
+        import serial
+
+        if not target:
+            raise DaqValueError("hil-serial: needs a port, e.g. hil-serial:/dev/pts/5 (the emulator prints it)")
+        self.link_name = f"hil-serial:{target}"
+        try:
+            self._ser = serial.serial_for_url(target, baudrate=1_000_000, timeout=0, write_timeout=1.0)
+        except (serial.SerialException, ValueError) as exc:
+            raise DaqLinkError(f"{self.link_name}: cannot open the port: {exc}") from exc
+        self._serial = serial
+        try:
+            self._fd = self._ser.fileno()
+        except Exception:  # URL handlers without a descriptor are read through pyserial
+            self._fd = None
+        try:
+            self._ser.reset_input_buffer()
+            self._dec = wire.FrameDecoder(wire.TO_CONTROLLER)
+            super().__init__(PCI1711, **common)
+            self._setup(timeout=timeout, open_timeout=open_timeout, truth=truth, reset=reset, seed=seed,
+                        case=case, decoder_stats=self._dec.stats)
+            self._dec.stats = self.stats
+            self._seq = 0
+            self._start()
+        except BaseException:
+            self._ser.close()
+            raise
+
+    def _write(self, data: bytes) -> None:
+        fd = self._fd
+        try:
+            if fd is None:
+                self._ser.write(data)
+            else:
+                view = memoryview(data)
+                while view:
+                    try:
+                        view = view[os.write(fd, view):]
+                    except BlockingIOError:
+                        if not select.select([], [fd], [], self.timeout)[1]:
+                            self.stats["timeouts"] += 1
+                            raise DaqTimeoutError(f"{self.link_name}: the emulator does not take frames "
+                                                  f"(output blocked {self.timeout * 1e3:.3g} ms)") from None
+        except (OSError, self._serial.SerialException) as exc:
+            if isinstance(exc, DaqTimeoutError):
+                raise
+            self.stats["link_errors"] += 1
+            raise DaqLinkError(f"{self.link_name}: writing to the emulator failed: {exc} "
+                               "(emulator gone?)") from exc
+        self.stats["frames_tx"] += 1
+
+    def _send_command(self, channel: int, code: int, range_index: int) -> None:
+        s = self._seq
+        self._seq = (s + 1) & 0xFFFF
+        self._write(wire.encode_command(s, channel, code, range_index))
+
+    def _send_control(self, op: int, arg: int) -> None:
+        s = self._seq
+        self._seq = (s + 1) & 0xFFFF
+        self._write(wire.encode(wire.Control(s, op, arg)))
+
+    def _poll(self, timeout: float) -> None:
+        fd = self._fd
+        try:
+            if fd is None:
+                self._ser.timeout = max(timeout, 0.0)
+                data = self._ser.read(max(1, self._ser.in_waiting))
+            else:
+                if timeout > 0.0 and not select.select([fd], [], [], timeout)[0]:
+                    return
+                try:
+                    data = os.read(fd, 65536)
+                except BlockingIOError:
+                    return
+                if not data:
+                    raise OSError(errno.EIO, "end of file")
+        except (OSError, self._serial.SerialException) as exc:
+            self.stats["link_errors"] += 1
+            raise DaqLinkError(f"{self.link_name}: the emulator closed the link ({exc})") from exc
+        on = self._on_message
+        for msg in self._dec.feed(data):
+            on(msg)
+
+    def _close_link(self) -> None:
+        self._ser.close()

@@ -1,0 +1,110 @@
+"""Fixtures: an emulator on a real pty in a thread of this process (fast), and `maglev hil serve` as a
+real subprocess (the end-to-end tests)."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+
+from hil import emulator
+from hil.maglev import MaglevRig
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+class ThreadEmulator:
+    """Emulator.run in a thread, serving `port` (a PtyPort or subclass); stop() wakes and joins it."""
+
+    def __init__(self, kind="serial", port=None, mode="lockstep", faults=None, **kw):
+        self.faults = faults or emulator.Faults()
+        if kind.startswith("can:"):     # any python-can bus, e.g. can:virtual:name
+            self.link = emulator.open_link("can", kind[4:], self.faults)
+        else:
+            port = port or emulator.PtyPort()
+            cls = emulator.SerialLink if kind == "serial" else emulator.SlcanPtyLink
+            self.link = cls(port, self.faults)
+        self.emu = emulator.Emulator(lambda case: MaglevRig(case=case, seed=0), self.link, mode=mode,
+                                     faults=self.faults, linger_s=kw.pop("linger_s", 0.0), **kw)
+        self.url = self.link.url
+        self._r, self._w = os.pipe()
+        self.reason = None
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self):
+        self.reason = self.emu.run(wake_fd=self._r)
+
+    def stop(self):
+        if self._r is None:
+            return
+        if self.thread.is_alive():
+            os.write(self._w, b"x")
+            self.thread.join(5)
+        assert not self.thread.is_alive()
+        self.link.close()
+        os.close(self._r)
+        os.close(self._w)
+        self._r = None
+
+
+@pytest.fixture
+def served():
+    started = []
+
+    def start(*a, **kw):
+        t = ThreadEmulator(*a, **kw)
+        started.append(t)
+        return t
+
+    yield start
+    for t in started:
+        t.stop()
+
+
+class Served:
+    """`python -m tools.cli hil serve ...` as a subprocess; .url from its first stdout line."""
+
+    def __init__(self, *args):
+        self.proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "hil", "serve", *args],
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+        line = self.proc.stdout.readline()
+        try:
+            self.url = json.loads(line)["daq"]
+        except ValueError:
+            self.proc.kill()
+            raise AssertionError(f"first stdout line {line!r}; stderr: {self.proc.stderr.read()}") from None
+
+    def events(self):
+        """The JSON event lines of stderr (after the process ended)."""
+        self.proc.wait(10)
+        return [json.loads(x) for x in self.proc.stderr.read().splitlines() if x.startswith("{")]
+
+    def stop(self):
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
+@pytest.fixture
+def serve():
+    started = []
+
+    def start(*args):
+        s = Served(*args)
+        started.append(s)
+        return s
+
+    yield start
+    for s in started:
+        s.stop()
+        s.proc.stdout.close()
+        s.proc.stderr.close()

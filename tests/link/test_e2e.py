@@ -1,0 +1,224 @@
+"""End to end, with `maglev hil serve` spawned as a real subprocess (sys.executable -m tools.cli)."""
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+import drivers
+REPO = Path(__file__).resolve().parents[2]
+
+LINKS = ["serial", "can"]
+
+
+def _drive(daq, n):
+    out = []
+    for k in range(n):
+        daq.write_ao(0, 1.0 + 3.0 * ((k * 37) % 101) / 100.0)
+        out.append((daq.read_ai_code(0), tuple(daq.truth())))
+    return out
+
+
+@pytest.mark.parametrize("link", LINKS)
+def test_lockstep_sequence_identical_to_sim(serve, link):
+    emu = serve("--link", link)
+    assert emu.url.startswith(f"hil-{link}:") and "/dev/pts/" in emu.url
+    with drivers.open_daq("sim://maglev?case=1&seed=0") as sim:
+        ref = _drive(sim, 1000)
+    with drivers.open_daq(emu.url + "?timeout=1") as daq:
+        got = _drive(daq, 1000)
+        assert daq.stats["timeouts"] == daq.stats["crc_errors"] == daq.stats["seq_gaps"] == 0
+    assert got == ref
+
+
+def test_experiment_metrics_bit_identical_on_both_links(serve, tmp_path):
+    """5 s of the proposed controller: metrics.json from sim:// and over each link, byte for byte."""
+    from tools.experiment import run_experiment
+
+    def metrics(daq, sub):
+        kw = {} if daq.startswith("sim:") else {"daq_kwargs": {"timeout": 1.0}}
+        run_experiment(case=1, controllers=["proposed"], daq=daq, duration=5.0, out=tmp_path / sub,
+                       figures=False, **kw)
+        m = json.loads((tmp_path / sub / "metrics.json").read_text())
+        m.pop("daq")
+        return json.dumps(m, sort_keys=True), (tmp_path / sub / "proposed.csv").read_bytes()
+
+    ref = metrics("sim://maglev", "sim")
+    for link in LINKS:
+        emu = serve("--link", link)
+        assert metrics(emu.url, link) == ref, link
+
+
+@pytest.mark.parametrize("link", LINKS)
+def test_emulator_killed_driver_raises_within_three_periods_naming_the_link(serve, link):
+    emu = serve("--link", link)
+    daq = drivers.open_daq(emu.url)          # default deadline: 3 ms = three 1 ms periods
+    for _ in range(200):
+        daq.write_ao(0, 2.0)
+    emu.proc.kill()
+    emu.proc.wait(5)
+    t_dead = time.monotonic()
+    with pytest.raises((drivers.DaqLinkError, drivers.DaqTimeoutError)) as ei:
+        for _ in range(10_000):
+            daq.write_ao(0, 2.0)
+    elapsed = time.monotonic() - t_dead
+    assert elapsed < 0.003, f"raised {elapsed * 1e3:.2f} ms after the emulator died"
+    assert emu.url in str(ei.value)
+    daq.close()        # it tries 0 V; the link is known dead, so the failure is counted, not raised again
+    assert daq.closed and daq.stats["io_errors"] >= 2 and daq.stats["safe_state_writes"] == 0
+
+
+@pytest.mark.xfail(strict=True, reason="tools/run.py Session.run: its final write_ao(0 V) raises on the dead "
+                                        "link before the log is drained (reported to the lead)")
+def test_maglev_run_emulator_killed_exits_nonzero_naming_the_link_keeps_its_log(serve, tmp_path):
+    emu = serve("--link", "serial")
+    out = tmp_path / "run"
+    run = subprocess.Popen([sys.executable, "-m", "tools.cli", "run", "--daq", emu.url, "--duration", "20",
+                            "--out", str(out), "--no-figures"], cwd=REPO, stderr=subprocess.PIPE, text=True)
+    try:
+        time.sleep(1.5)                      # a real-time run: let it log some periods
+        emu.proc.kill()
+        rc = run.wait(30)
+    finally:
+        if run.poll() is None:
+            run.kill()
+    err = run.stderr.read()
+    run.stderr.close()
+    assert rc not in (0, None)
+    assert emu.url in err, err
+    assert (out / "proposed.csv").stat().st_size > 1000
+
+
+def _events_of(emu):
+    emu.proc.send_signal(signal.SIGTERM)
+    return emu.events()
+
+
+def test_controller_killed_coil_zero_within_the_watchdog_time(serve):
+    emu = serve("--link", "serial", "--watchdog-periods", "100")    # 100 ms
+    ctl = subprocess.Popen([sys.executable, "-c", (
+        "import sys, drivers\n"
+        f"d = drivers.open_daq({emu.url!r} + '?timeout=1')\n"
+        "d.write_ao(0, 3.0); print('up', flush=True)\n"
+        "while True: d.write_ao(0, 3.0)\n")], cwd=REPO, stdout=subprocess.PIPE, text=True)
+    assert ctl.stdout.readline() == "up\n"
+    time.sleep(0.2)
+    ctl.kill()
+    t_kill = time.time()
+    ctl.wait(5)
+    ctl.stdout.close()
+    time.sleep(0.2)
+    ev = _events_of(emu)
+    off = [e for e in ev if e["event"] == "coil_off" and e["wall"] >= t_kill - 0.01]
+    assert off and off[0]["wall"] - t_kill < 0.1, ev
+    assert off[0]["reason"] in ("peer_gone", "watchdog")
+    assert ev[-1]["event"] == "exit"
+
+
+def test_controller_stalled_watchdog_trips_within_its_time(serve):
+    emu = serve("--link", "serial", "--watchdog-periods", "50")     # 50 ms
+    ctl = subprocess.Popen([sys.executable, "-c", (
+        "import sys, drivers\n"
+        f"d = drivers.open_daq({emu.url!r} + '?timeout=1')\n"
+        "d.write_ao(0, 3.0); print('up', flush=True)\n"
+        "while True: d.write_ao(0, 3.0)\n")], cwd=REPO, stdout=subprocess.PIPE, text=True)
+    try:
+        assert ctl.stdout.readline() == "up\n"
+        time.sleep(0.2)
+        ctl.send_signal(signal.SIGSTOP)          # alive, port open, silent
+        t_stop = time.time()
+        time.sleep(0.3)
+        ev = _events_of(emu)
+    finally:
+        ctl.kill()
+        ctl.wait(5)
+        ctl.stdout.close()
+    trip = [e for e in ev if e["event"] == "coil_off" and e["reason"] == "watchdog"]
+    assert trip and trip[0]["coil_v"] == 0.0
+    # The emulator's own count of the silence (free of this test process's scheduling): the 50 ms
+    # watchdog plus at most 30 ms of wake-up latency on a loaded 2-core machine.
+    assert 0.05 <= trip[0]["silent_s"] < 0.05 + 0.03
+    assert trip[0]["wall"] - t_stop < 0.05 + 0.1
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+@pytest.mark.parametrize("link", LINKS)
+def test_signal_exits_cleanly(serve, link, sig):
+    emu = serve("--link", link)
+    daq = drivers.open_daq(emu.url + "?timeout=1")
+    daq.write_ao(0, 2.0)
+    emu.proc.send_signal(sig)
+    assert emu.proc.wait(5) == 0
+    with pytest.raises(drivers.DaqLinkError, match="could not all be driven to 0 V"):
+        daq.close()                          # the first the driver hears of it: said, not hidden
+    ev = emu.events()
+    assert ev[-1]["event"] == "exit" and ev[-1]["reason"] == "signal"
+    assert [e for e in ev if e["event"] == "coil_off"][-1]["coil_v"] == 0.0
+
+
+def test_realtime_mode_streams_samples(serve):
+    emu = serve("--link", "serial", "--mode", "realtime")
+    with drivers.open_daq(emu.url + "?timeout=0.5&truth=0") as daq:
+        assert daq.realtime
+        daq.write_ao(0, 2.0)
+        t0 = time.monotonic()
+        p0 = daq._period
+        for _ in range(200):
+            daq.read_ai_code(0)
+        rate = (daq._period - p0) / (time.monotonic() - t0)
+        assert 700 < rate < 1300, rate        # the emulator's 1 kHz, on its own clock
+
+
+def test_fault_injection_is_seen_by_the_driver(serve):
+    emu = serve("--link", "serial", "--mode", "realtime", "--fault", "drop=0.05,corrupt=0.05")
+    with drivers.open_daq(emu.url + "?timeout=0.5&truth=0", open_timeout=5) as daq:
+        for _ in range(400):
+            daq.read_ai_code(0)
+        assert daq.stats["seq_gaps"] > 0 and daq.stats["crc_errors"] + daq.stats["framing_errors"] > 0
+
+
+def test_freeze_fault_flags_a_frozen_sensor(serve):
+    emu = serve("--link", "serial", "--fault", "freeze=0.05")
+    with drivers.open_daq(emu.url + "?timeout=1") as daq:
+        codes = []
+        for _ in range(150):
+            daq.write_ao(0, 4.5)
+            codes.append(daq.read_ai_code(0))
+        assert len(set(codes[60:])) == 1 and len(set(codes[:60])) > 1
+        assert daq.status.flags & 2
+
+
+@pytest.mark.parametrize("args, what", [
+    (["--fault", "drop=2"], "drop"), (["--dt", "0"], "--dt"), (["--watchdog-periods", "0"], "watchdog"),
+    (["--port", "nocolon"], "--port"), (["--rig", "/nonexistent.toml"], "nonexistent"),
+])
+def test_bad_options_one_line_exit_2_or_1(args, what):
+    link = "can" if "--port" in args else "serial"
+    r = subprocess.run([sys.executable, "-m", "tools.cli", "hil", "serve", "--link", link, *args], cwd=REPO,
+                       capture_output=True, text=True, timeout=30)
+    assert r.returncode in (1, 2) and r.stdout == ""
+    assert len(r.stderr.strip().splitlines()) == 1 and what in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.skipif(not Path("/sys/class/net/vcan0").exists(), reason="no vcan0 on this machine")
+def test_socketcan_vcan0_unchanged(serve):
+    emu = serve("--link", "can", "--port", "socketcan:vcan0")
+    assert emu.url == "hil-can:socketcan:vcan0"
+    with drivers.open_daq("sim://maglev?case=1&seed=0") as sim:
+        ref = _drive(sim, 300)
+    with drivers.open_daq(emu.url + "?timeout=1") as daq:
+        assert _drive(daq, 300) == ref
+
+
+def test_bench_link_reports_both_links_and_the_raw_pty():
+    from tools.hil_cmd import bench_link
+
+    r = bench_link(duration_s=0.6)
+    for key in ("serial", "can", "raw_pty"):
+        assert 0 < r[key]["p50"] <= r[key]["p99"] and r[key]["n"] >= 100
+    assert r["serial_p99_over_raw_pty_p99"] > 0

@@ -1,0 +1,207 @@
+"""The framed serial codec (hil.wire): round trips, each kind of bad frame counted once, fuzz."""
+from __future__ import annotations
+
+import math
+import random
+import struct
+import zlib
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hil import wire
+from hil.wire import Command, Control, Sample, Status, TruthMsg
+
+u16 = st.integers(0, 0xFFFF)
+floats = st.floats(allow_nan=False)
+
+commands = st.builds(Command, u16, st.integers(0, 1), st.integers(0, 4095), st.integers(0, 1))
+samples = st.builds(Sample, u16, st.integers(0, 2**32 - 1),
+                    st.lists(st.tuples(st.integers(0, 15), st.integers(0, 4), st.integers(0, 4095)),
+                             min_size=1, max_size=16, unique_by=lambda c: c[0]).map(tuple))
+truths = st.builds(TruthMsg, u16, st.integers(0, 2**32 - 1), floats, floats, floats, floats, floats, floats)
+statuses = st.builds(Status, u16, st.integers(0, 2**32 - 1), st.integers(0, 0xFFFF), floats,
+                     *[st.integers(0, 2**32 - 1)] * 4)
+controls = st.one_of(
+    st.builds(Control, u16, st.sampled_from([wire.OP_START, wire.OP_STOP, wire.OP_STATUS]), st.integers(-2**63, 2**63 - 1)),
+    st.builds(Control, u16, st.just(wire.OP_RESET), st.integers(-1, 2**63 - 1)),
+    st.builds(Control, u16, st.just(wire.OP_CASE), st.integers(0, 2)),
+    st.builds(Control, u16, st.just(wire.OP_TRUTH), st.integers(0, 1)),
+    st.builds(lambda s, c, r, e: Control(s, wire.OP_AI_CONFIG, wire.ai_config_arg(c, r, e)),
+              u16, st.integers(0, 15), st.integers(0, 4), st.booleans()))
+to_controller = st.one_of(samples, truths, statuses)
+to_emulator = st.one_of(commands, controls)
+
+
+@given(st.binary(max_size=1200))
+def test_cobs_round_trip_and_no_zero(data):
+    enc = wire.cobs_encode(data)
+    assert 0 not in enc
+    assert wire.cobs_decode(enc) == data
+
+
+@pytest.mark.parametrize("data", [b"", b"\x00", b"\x00\x00", b"\x11" * 253, b"\x11" * 254, b"\x11" * 255,
+                                  b"\x11" * 254 + b"\x00", bytes(range(256)) * 3])
+def test_cobs_edges(data):
+    assert wire.cobs_decode(wire.cobs_encode(data)) == data
+
+
+def test_cobs_known_vectors():
+    # From the COBS paper / Wikipedia examples.
+    assert wire.cobs_encode(b"\x00") == b"\x01\x01"
+    assert wire.cobs_encode(b"\x11\x22\x00\x33") == b"\x03\x11\x22\x02\x33"
+    assert wire.cobs_encode(b"\x11\x00\x00\x00") == b"\x02\x11\x01\x01\x01"
+
+
+@given(st.lists(to_controller, max_size=20))
+def test_controller_bound_messages_round_trip_bit_exact(msgs):
+    dec = wire.FrameDecoder(wire.TO_CONTROLLER)
+    stream = b"".join(wire.encode(m) for m in msgs)
+    out = dec.feed(stream)
+    assert len(out) == len(msgs)
+    for a, b in zip(out, msgs):
+        assert a.__class__ is b.__class__
+        assert _bits(a) == _bits(b)   # floats bit for bit (-0.0 included)
+    assert wire.bad_frames(dec.stats) == 0
+
+
+def _bits(x):
+    if isinstance(x, float):
+        return struct.pack("<d", x)
+    if isinstance(x, tuple):
+        return tuple(_bits(y) for y in x)
+    return x
+
+
+@given(st.lists(to_emulator, max_size=20), st.integers(1, 7))
+def test_emulator_bound_messages_round_trip_in_any_chunking(msgs, chunk):
+    dec = wire.FrameDecoder(wire.TO_EMULATOR)
+    stream = b"".join(wire.encode(m) for m in msgs)
+    out = []
+    for i in range(0, len(stream), chunk):
+        out += dec.feed(stream[i:i + chunk])
+    assert out == msgs
+    assert wire.bad_frames(dec.stats) == 0
+
+
+def test_encode_command_equals_generic_encode():
+    assert wire.encode_command(7, 0, 4095, 1) == wire.encode(Command(7, 0, 4095, 1))
+
+
+def _raw_frame(version, ftype, seq, payload, crc_ok=True):
+    body = struct.pack("<BBH", version, ftype, seq) + payload
+    crc = zlib.crc32(body) ^ (0 if crc_ok else 1)
+    return wire.cobs_encode(body + struct.pack("<I", crc)) + b"\x00"
+
+
+@pytest.mark.parametrize("frame, counter", [
+    (_raw_frame(1, wire.CMD, 0, struct.pack("<BHB", 0, 100, 0), crc_ok=False), "crc_errors"),
+    (_raw_frame(2, wire.CMD, 0, struct.pack("<BHB", 0, 100, 0)), "bad_version"),
+    (_raw_frame(1, 99, 0, b""), "unknown_type"),
+    (_raw_frame(1, wire.SAMPLE, 0, struct.pack("<IB", 0, 1) + struct.pack("<BBH", 0, 1, 7)), "unknown_type"),
+    (wire.cobs_encode(b"\x01\x02\x03") + b"\x00", "short_frames"),
+    (_raw_frame(1, wire.CMD, 0, struct.pack("<BHB", 0, 100, 0) + b"x"), "bad_payload"),
+    (_raw_frame(1, wire.CMD, 0, struct.pack("<BHB", 0, 4096, 0)), "bad_payload"),   # code > 12 bits
+    (_raw_frame(1, wire.CMD, 0, struct.pack("<BHB", 2, 100, 0)), "bad_payload"),    # no AO 2
+    (_raw_frame(1, wire.CMD, 0, struct.pack("<BHB", 0, 100, 2)), "bad_payload"),    # no AO range 2
+    (_raw_frame(1, wire.CONTROL, 0, struct.pack("<Bq", 42, 0)), "bad_payload"),     # unknown op
+    (_raw_frame(1, wire.CONTROL, 0, struct.pack("<Bq", wire.OP_CASE, 3)), "bad_payload"),
+    (_raw_frame(1, wire.CONTROL, 0, struct.pack("<Bq", wire.OP_AI_CONFIG, wire.ai_config_arg(16, 0))), "bad_payload"),
+    (b"\x05\x01\x02\x00", "framing_errors"),   # a COBS block running past the end
+])
+def test_each_bad_frame_is_counted_once_and_dropped(frame, counter):
+    dec = wire.FrameDecoder(wire.TO_EMULATOR)
+    good = wire.encode(Command(1, 0, 123, 0))
+    out = dec.feed(frame + good)
+    assert out == [Command(1, 0, 123, 0)]           # the next frame is intact: resynchronised
+    assert dec.stats[counter] == 1
+    assert wire.bad_frames(dec.stats) == 1
+
+
+def test_sample_payload_checks():
+    dec = wire.FrameDecoder(wire.TO_CONTROLLER)
+    twice = struct.pack("<IB", 5, 2) + struct.pack("<BBH", 0, 1, 7) * 2
+    bad_range = struct.pack("<IB", 5, 1) + struct.pack("<BBH", 0, 5, 7)
+    empty = struct.pack("<IB", 5, 0)
+    count_mismatch = struct.pack("<IB", 5, 2) + struct.pack("<BBH", 0, 1, 7)
+    for p in (twice, bad_range, empty, count_mismatch):
+        assert dec.feed(_raw_frame(1, wire.SAMPLE, 0, p)) == []
+    assert dec.stats["bad_payload"] == 4
+
+
+def test_sequence_gaps_and_garbage_without_delimiter():
+    dec = wire.FrameDecoder(wire.TO_EMULATOR)
+    frames = [wire.encode(Command(s, 0, s & 0xFFF, 0)) for s in (0, 1, 3, 4, 0xFFFF, 0)]
+    out = dec.feed(b"".join(frames))
+    assert len(out) == 6
+    assert dec.stats["seq_gaps"] == 2           # 1 -> 3 and 4 -> 0xFFFF (0xFFFF -> 0 wraps fine)
+    assert dec.feed(b"\x07" * (wire.MAX_FRAME + 10)) == []
+    assert dec.stats["framing_errors"] == 1
+    assert dec.feed(b"\x00" + wire.encode(Command(1, 0, 5, 0))) == [Command(1, 0, 5, 0)]
+
+
+def _corrupt(frame: bytes, rnd: random.Random) -> bytes:
+    """Damage 1..3 bytes of a frame's body (never its delimiter); the result differs from it."""
+    b = bytearray(frame)
+    for _ in range(rnd.randint(1, 3)):
+        i = rnd.randrange(len(b) - 1)
+        b[i] ^= rnd.randrange(1, 256)
+    if bytes(b) == frame:
+        b[0] ^= 0x40
+    return bytes(b)
+
+
+@settings(max_examples=2, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_fuzz_10000_frames_every_bad_one_counted_none_accepted(seed):
+    """10,000 frames, ~30 % of them damaged, random garbage runs between some: the decoder never
+    crashes, returns exactly the intact frames in order, and counts at least one error per damaged
+    frame (a damaged frame that gained a 0x00 splits in two and counts twice)."""
+    rnd = random.Random(seed)
+    dec = wire.FrameDecoder(wire.TO_EMULATOR)
+    sent, stream, n_bad = [], bytearray(), 0
+    for seq in range(10_000):
+        msg = Command(seq & 0xFFFF, rnd.randrange(2), rnd.randrange(4096), rnd.randrange(2))
+        frame = wire.encode(msg)
+        r = rnd.random()
+        if r < 0.3:
+            stream += _corrupt(frame, rnd)
+            n_bad += 1
+        else:
+            stream += frame
+            sent.append(msg)
+        if r > 0.97:  # a garbage run, then a delimiter so it is one bad frame
+            stream += bytes(rnd.randrange(1, 256) for _ in range(rnd.randrange(1, 40))) + b"\x00"
+            n_bad += 1
+    got = []
+    pos = 0
+    while pos < len(stream):
+        step = rnd.randrange(1, 300)
+        got += dec.feed(bytes(stream[pos:pos + step]))
+        pos += step
+    assert got == sent
+    assert wire.bad_frames(dec.stats) >= n_bad
+    assert dec.stats["frames_ok"] == len(sent)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(max_size=600))
+def test_fuzz_random_bytes_never_crash_nor_pass(data):
+    dec = wire.FrameDecoder(wire.TO_EMULATOR)
+    assert dec.feed(data) == []        # a random run passing CRC-32 and the checks: odds ~ 2^-32
+    assert dec.stats["frames_ok"] == 0
+
+
+def test_float_fields_bit_exact_including_negative_zero_and_subnormals():
+    dec = wire.FrameDecoder(wire.TO_CONTROLLER)
+    vals = (-0.0, 5e-324, 1.7976931348623157e308, math.pi, -1e-300, 0.1)
+    m = TruthMsg(3, 9, *vals)
+    (out,) = dec.feed(wire.encode(m))
+    assert struct.pack("<6d", *out[2:]) == struct.pack("<6d", *vals)
+
+
+@given(samples, truths)
+def test_fast_encoders_equal_the_generic_one(s, t):
+    assert wire.encode_sample(s.seq, s.period, s.codes) == wire.encode(s)
+    assert wire.encode_truth(t.seq, t.period, t[2:]) == wire.encode(t)

@@ -1,0 +1,239 @@
+"""``maglev hil serve``: the emulated rig in its own process, over a serial or CAN link.
+
+    maglev hil serve --link serial                 # a pty pair; prints {"daq": "hil-serial:/dev/pts/N"}
+    maglev hil serve --link can                    # a pty speaking slcan; {"daq": "hil-can:slcan:/dev/pts/N"}
+    maglev hil serve --link can --port socketcan:vcan0
+    maglev hil serve --link serial --mode realtime --fault drop=0.01,delay_ms=2,corrupt=0.01,freeze=5
+
+The first stdout line is the JSON object naming the URL to open; events (resets, watchdog, coil 0 V,
+peer gone, exit counters) follow on stderr as JSON lines. Exit status 0 after SIGINT/SIGTERM or when
+the peer has gone.
+
+bench_link(duration_s) measures the command -> sample round trip of both links against spawned
+lockstep emulators, and a raw pty echo round trip in the same run (``maglev bench`` calls it).
+"""
+from __future__ import annotations
+
+import json
+import os
+import select
+import subprocess
+import sys
+import time
+
+from tools.cli import UsageError
+
+
+def add_arguments(parser) -> None:
+    sub = parser.add_subparsers(dest="hil_command", metavar="ACTION")
+    sub.required = True
+    p = sub.add_parser("serve", help="serve the emulated rig over a serial or CAN link",
+                       description="Serve the emulated maglev rig over a serial or CAN link. The first stdout "
+                                   "line is {\"daq\": URL}; events go to stderr as JSON lines.")
+    p.add_argument("--link", choices=("serial", "can"), required=True, help="serial (framed, COBS+CRC-32) or CAN")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
+                   help="lockstep: one period per coil command (default); realtime: the wall clock drives the plant")
+    p.add_argument("--case", type=int, choices=(0, 1, 2), default=1, help="disturbance case (default 1)")
+    p.add_argument("--rig", metavar="FILE",
+                   help="rig TOML or bundled rig name: its [plant], [sensor] and [daq] channels")
+    p.add_argument("--seed", type=int, default=0, help="sensor noise seed (faults use their own stream of it)")
+    p.add_argument("--dt", type=float, default=1e-3, help="control period, s (default 0.001)")
+    p.add_argument("--watchdog-periods", type=int, default=100, metavar="N",
+                   help="coil to 0 V after N periods without a valid command (default 100)")
+    p.add_argument("--fault", metavar="SPEC", help="e.g. drop=0.1,delay_ms=2,corrupt=0.01,freeze=5.0")
+    p.add_argument("--port", metavar="P",
+                   help="serial: a pyserial port or URL instead of a new pty; can: <python-can interface>:<channel>")
+    p.add_argument("--stream-every", type=int, default=1, metavar="K",
+                   help="realtime: send a sample every K plant periods (default 1)")
+    p.add_argument("--linger", type=float, default=2.0, metavar="S",
+                   help="after the peer closes the port, wait this long for a new one before exiting (default 2)")
+
+
+def _make_rig_factory(args):
+    from hil.maglev import MaglevRig
+
+    plant = sensor = None
+    ai_channel = ao_channel = 0
+    if args.rig:
+        from tools.rigfile import load_rig
+
+        rig = load_rig(args.rig)
+        plant, sensor = rig.plant, rig.sensor
+        ai_channel, ao_channel = rig.daq.ai_channel, rig.daq.ao_channel
+    if sensor is not None and sensor.ai_bits != 12:
+        raise UsageError(f"--rig {args.rig}: [sensor] ai_bits = {sensor.ai_bits}, but the HIL links carry "
+                         "12-bit codes (PCI-1711)")
+
+    def make_rig(case: int):
+        return MaglevRig(plant=plant, sensor=sensor, case=case, seed=args.seed, dt=args.dt,
+                         ai_channel=ai_channel, ao_channel=ao_channel)
+
+    return make_rig
+
+
+def main(args) -> int:
+    from hil import emulator
+
+    if args.hil_command != "serve":
+        raise UsageError(f"unknown hil action {args.hil_command!r}")
+    if not (args.dt > 0.0) or args.dt > 1.0:
+        raise UsageError(f"--dt {args.dt}: must be in (0, 1] s")
+    if args.seed < 0:
+        raise UsageError(f"--seed {args.seed}: must be >= 0")
+    if args.watchdog_periods < 1:
+        raise UsageError(f"--watchdog-periods {args.watchdog_periods}: must be >= 1")
+    if args.stream_every < 1:
+        raise UsageError(f"--stream-every {args.stream_every}: must be >= 1")
+    if not args.linger >= 0.0:
+        raise UsageError(f"--linger {args.linger}: must be >= 0")
+    try:
+        spec = emulator.parse_fault_spec(args.fault)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from exc
+    make_rig = _make_rig_factory(args)
+    try:
+        make_rig(args.case)
+    except ValueError as exc:
+        raise UsageError(f"rig: {exc}") from exc
+    faults = emulator.Faults(spec, seed=args.seed)
+    wake = emulator.install_signal_wakeup()
+    try:
+        link = emulator.open_link(args.link, args.port, faults)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from exc
+    try:
+        emu = emulator.Emulator(make_rig, link, case=args.case, mode=args.mode,
+                                watchdog_periods=args.watchdog_periods, faults=faults,
+                                stream_every=args.stream_every, linger_s=args.linger, log=sys.stderr)
+        print(json.dumps({"daq": link.url}), flush=True)
+        emu.run(wake_fd=wake)
+    finally:
+        link.close()
+    return 0
+
+
+# ------------------------------------------------------------------------------------------ bench
+
+_ECHO = r"""
+import os, select, sys, tty
+m, s = os.openpty()
+tty.setraw(s)
+print(os.ttyname(s), flush=True)
+first = True
+while True:
+    select.select([m], [], [])
+    try:
+        data = os.read(m, 65536)
+    except OSError:
+        break
+    if first:
+        os.close(s)
+        first = False
+    os.write(m, data)
+"""
+
+
+def _percentiles(samples_ns) -> dict:
+    xs = sorted(samples_ns)
+    n = len(xs)
+
+    def q(p):
+        return xs[min(n - 1, int(round(p * (n - 1))))] / 1000.0
+
+    return {"p50": round(q(0.50), 2), "p99": round(q(0.99), 2), "max": round(xs[-1] / 1000.0, 2), "n": n}
+
+
+def _spawn_emulator(link: str):
+    proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "hil", "serve", "--link", link],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                            cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    line = proc.stdout.readline()
+    try:
+        return proc, json.loads(line)["daq"]
+    except (ValueError, KeyError) as exc:
+        proc.kill()
+        raise RuntimeError(f"maglev hil serve --link {link} printed {line!r} instead of its URL") from exc
+
+
+def _stop(proc) -> None:
+    proc.terminate()
+    try:
+        proc.wait(5)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+    if proc.stdout is not None:
+        proc.stdout.close()
+
+
+class _RawPty:
+    """A minimal Python echo process on a pty: the floor a link round trip is compared with."""
+
+    def __init__(self):
+        import serial
+
+        self.proc = subprocess.Popen([sys.executable, "-c", _ECHO], stdout=subprocess.PIPE, text=True)
+        self.ser = serial.Serial(self.proc.stdout.readline().strip(), timeout=0)
+        self.fd = self.ser.fileno()
+        self.frame = bytes(range(1, 14)) + b"\x00"  # the size of a Command frame
+
+    def round_trip(self) -> None:
+        fd, n = self.fd, len(self.frame)
+        os.write(fd, self.frame)
+        got = 0
+        while got < n:
+            if not select.select([fd], [], [], 1.0)[0]:
+                raise TimeoutError("raw pty echo: no answer within 1 s")
+            got += len(os.read(fd, 65536))
+
+    def close(self) -> None:
+        self.ser.close()
+        _stop(self.proc)
+
+
+def bench_link(duration_s: float = 3.0, truth: bool = False, block: int = 50, warmup: int = 200) -> dict:
+    """Round trips in microseconds (p50, p99, max, n): a coil command -> the next sample, lockstep,
+    through the hil-serial and hil-can drivers against spawned emulators, and a raw pty echo of a
+    command-sized frame by a minimal Python process. The three are measured in the same run,
+    interleaved in blocks of `block` round trips, so that they share the machine's load.
+
+    truth=False (default) measures the control path alone; with truth=True the emulator also sends
+    the truth after each sample (what `maglev experiment` uses), which the next round trip absorbs."""
+    import drivers
+
+    procs, daqs = [], {}
+    raw = None
+    try:
+        for link in ("serial", "can"):
+            proc, url = _spawn_emulator(link)
+            procs.append(proc)
+            daqs[link] = drivers.open_daq(url + f"?timeout=1.0&truth={int(truth)}")
+        raw = _RawPty()
+        steps = {"raw_pty": raw.round_trip}
+        for link, daq in daqs.items():
+            coil, write = daq.coil_channel, daq.write_ao
+            steps[link] = (lambda w, c: lambda: w(c, 1.0))(write, coil)
+        for step in steps.values():
+            for _ in range(warmup):
+                step()
+        rtt = {k: [] for k in steps}
+        clock = time.perf_counter_ns
+        end = time.monotonic() + max(duration_s, 0.1)
+        while time.monotonic() < end or min(len(v) for v in rtt.values()) < 100:
+            for key, step in steps.items():
+                out = rtt[key]
+                for _ in range(block):
+                    t0 = clock()
+                    step()
+                    out.append(clock() - t0)
+    finally:
+        for daq in daqs.values():
+            daq.close()
+        if raw is not None:
+            raw.close()
+        for proc in procs:
+            _stop(proc)
+    res = {k: _percentiles(v) for k, v in rtt.items()}
+    res["serial_p99_over_raw_pty_p99"] = round(res["serial"]["p99"] / res["raw_pty"]["p99"], 3)
+    res["truth"] = truth
+    return res
