@@ -93,9 +93,25 @@ def run_controller(law, *, case=1, daq="sim://maglev", duration=PAPER_DURATION, 
                                rig.calibration, dev.sensor_channel, dev.coil_channel, log=log, truth=truth,
                                h_window=(rig.safety.h_min_m, rig.safety.h_max_m))
         step = period.step
-        for k in range(n):
-            step(k * dt)
-    return np.frombuffer(log.data, dtype=np.float64).reshape(n, len(LOG_COLUMNS)).copy()
+        try:
+            for k in range(n):
+                step(k * dt)
+        except BaseException as exc:   # Ctrl-C included: the DAQ's with-block has set 0 V by now
+            raise RunAborted(law, k * dt, _rows(log), exc) from exc
+    return _rows(log)
+
+
+def _rows(log):
+    return np.frombuffer(log.data, dtype=np.float64).reshape(log.capacity, len(LOG_COLUMNS))[:log.written].copy()
+
+
+class RunAborted(RuntimeError):
+    """A run stopped early (a link died, the safety window tripped, Ctrl-C...): carries the rows logged
+    so far, so that nothing measured is lost."""
+
+    def __init__(self, law, t, log, cause):
+        super().__init__(f"{law} stopped at t = {t:.3f} s: {type(cause).__name__}: {cause}")
+        self.law, self.t, self.log, self.cause = law, t, log, cause
 
 
 def windows(duration):
@@ -159,11 +175,19 @@ def run_experiment(case=1, controllers=ALL, daq="sim://maglev", duration=PAPER_D
     rig = load_rig(rig) if rig is None or isinstance(rig, (str, Path)) else rig
     gains = dict(TABLE2) if gains is None else gains
     logs, ctrl_metrics = {}, {}
+    aborted = None
     for law in controllers:
         t0 = time.perf_counter()
-        logs[law] = run_controller(law, case=case, daq=daq, duration=duration, dt=dt, seed=seed, rig=rig,
-                                   gains=gains[law], observer_form=observer_form, daq_kwargs=daq_kwargs)
-        ctrl_metrics[law] = compute_metrics(law, logs[law], duration, rig.safety.u_max_v, gains[law])
+        try:
+            logs[law] = run_controller(law, case=case, daq=daq, duration=duration, dt=dt, seed=seed, rig=rig,
+                                       gains=gains[law], observer_form=observer_form, daq_kwargs=daq_kwargs)
+        except RunAborted as exc:
+            aborted = exc
+            logs[law] = exc.log
+        if len(logs[law]):
+            ctrl_metrics[law] = compute_metrics(law, logs[law], duration, rig.safety.u_max_v, gains[law])
+        if aborted is not None:
+            break
         if not quiet:
             print(f"  {law}: {duration:g} s simulated in {time.perf_counter() - t0:.2f} s", flush=True)
     w = windows(duration)
@@ -171,14 +195,22 @@ def run_experiment(case=1, controllers=ALL, daq="sim://maglev", duration=PAPER_D
                "observer_form": observer_form or "proof",
                "windows_s": {"stage1": list(w["stage1"]), "stage2": list(w["stage2"])},
                "controllers": ctrl_metrics}
+    if aborted is not None:
+        metrics["aborted"] = {"controller": aborted.law, "at_s": aborted.t, "reason": str(aborted.cause),
+                              "error": type(aborted.cause).__name__}
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         for law, log in logs.items():
             write_csv(out / f"{law}.csv", log)
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-        if figures:
+        if figures and aborted is None:
             plot_experiment(out, logs, case)
+    if aborted is not None:
+        # Outputs are on disk; now fail as the cause did (Ctrl-C stays Ctrl-C for the CLI's exit 130).
+        if isinstance(aborted.cause, KeyboardInterrupt):
+            raise aborted.cause
+        raise aborted
     return metrics
 
 

@@ -121,3 +121,43 @@ def test_gain_file_overrides_and_refusals(tmp_path):
         bad.write_text(text)
         with pytest.raises(ValueError, match=needle):
             experiment.load_gains(bad)
+
+
+def test_ctrl_c_mid_run_keeps_the_log_and_leaves_the_coil_at_zero(tmp_path, monkeypatch):
+    """Ctrl-C arrives at t = 0.5 s (raised from inside the period, where a signal would land)."""
+    import drivers.sim
+    from firmware_py import reference
+
+    real_eval = reference.Reference.eval
+    last_coil = {}
+
+    def eval_(self, t):
+        if t >= 0.5:
+            raise KeyboardInterrupt
+        return real_eval(self, t)
+
+    monkeypatch.setattr(reference.Reference, "eval", eval_)
+    real_close = drivers.sim.SimDAQ._close
+
+    def close(self):
+        last_coil["volts"] = self.emulator.ao_out_volts[self.coil_channel]
+        real_close(self)
+
+    monkeypatch.setattr(drivers.sim.SimDAQ, "_close", close)
+    with pytest.raises(KeyboardInterrupt):
+        experiment.run_experiment(case=1, duration=2.0, out=tmp_path, figures=False)
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["aborted"]["controller"] == "proposed" and m["aborted"]["error"] == "KeyboardInterrupt"
+    assert m["aborted"]["at_s"] == pytest.approx(0.5)
+    rows = (tmp_path / "proposed.csv").read_text().splitlines()
+    assert len(rows) == 1 + 500                       # every period before the interrupt, readable
+    assert last_coil["volts"] == 0.0                  # the DAQ drove the coil to 0 V before closing
+
+
+def test_safety_window_trip_is_named_and_keeps_the_log(tmp_path):
+    from tools.rigfile import Rig, SafetyLimits
+    rig = Rig(safety=SafetyLimits(h_min_m=0.0015, h_max_m=0.0255))   # the stand (26 mm) is outside
+    with pytest.raises(experiment.RunAborted, match="outside the safety window"):
+        experiment.run_experiment(case=1, duration=1.0, out=tmp_path, rig=rig, figures=False)
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["aborted"]["error"] == "SafetyTrip"
