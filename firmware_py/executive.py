@@ -15,9 +15,9 @@ Wait strategies (``wait=``):
   start is late only by one clock read (about a microsecond), provided the wake-up latency is below
   ``margin``. Costs about ``margin/period`` of a core on top of the body (for 200 us at 1 kHz: 20 %).
 
-  Measured on the project's 2-core host (``maglev jitter --daq sim://maglev --rate 1000``, which
-  reports ``cpu_fraction`` = process CPU time per wall second): see the note of ``maglev jitter``;
-  the figures are in the issue-6 report.
+  Measured CPU cost (process CPU seconds per wall second, ``cpu_fraction`` in ``maglev jitter``'s
+  jitter.json, 60 s at 1 kHz on the project's 2-core VM): empty body (``--baseline``) sleep 5 %,
+  spin 21 %; the whole maglev period on sim:// (about 28 us of work) sleep 13 %, spin 24 %.
 
 Overrun policy (``overrun=``), when a period starts so late that one or more whole slots have passed:
 
@@ -35,16 +35,17 @@ A slot is a deadline miss when its body did not finish inside its own period
 
 Statistics are preallocated (fixed-bin histograms in ``array``), so the timed section allocates
 nothing: per slot, the period error (actual start - deadline), the compute time (body time minus
-the DAQ I/O time) and the I/O time (DAQ read + write, measured by wrapping the body's ``read`` and
-``write``), each with min/max/count/sum; percentiles come from the histograms (exact to one bin).
+the DAQ I/O time) and the I/O time (DAQ read + write, and the emulator's truth query where there is
+one, measured by wrapping the body's ``read``, ``write`` and ``truth_of``), each with
+min/max/count/sum; percentiles come from the histograms (exact to one bin).
 
 Work that allocates (draining the log ring, a progress line) goes into ``slack(k)``, a callback run
 after the slot's write and its statistics, outside the timed section, and only when at least
 ``slack_guard`` seconds remain before the next deadline.
 
 This module's loop uses plain classes, floats and ``array`` only, so it runs on MicroPython given a
-clock and a sleep (e.g. ``lambda: time.ticks_us()*1e-6``); ``realtime_setup`` and
-``cpu_fraction`` are host-side (CPython on Linux) and are not called on the step path.
+clock and a sleep (e.g. ``lambda: time.ticks_us()*1e-6``); ``realtime_setup`` and ``cpu_time``
+are host-side (CPython on Linux) and are not called on the step path.
 """
 import gc
 import time
@@ -157,6 +158,7 @@ class TimingStats:
         self.periods = 0       # slots whose body ran
         self.misses = 0        # slots that did not finish inside their period, skipped ones included
         self.skipped = 0       # slots dropped by the skip policy
+        self.max_late = 0.0    # largest lateness of a wake-up before skipping (the longest stall), s
         self.wall_s = 0.0
         self.cpu_s = None      # process CPU time over the run (host only)
 
@@ -180,6 +182,7 @@ class TimingStats:
             "samples": self.periods,
             "deadline_misses": self.misses,
             "skipped": self.skipped,
+            "max_lateness_us": self.max_late * 1e6,
             "period_error_us": self.summary_us(self.period_error),
             "compute_us": self.summary_us(self.compute),
             "io_us": self.summary_us(self.io),
@@ -191,13 +194,21 @@ class TimingStats:
 
 
 class _TimedIO:
-    """Wraps a body's DAQ read and write to accumulate their time (the executive's I/O figure)."""
+    """Wraps a body's DAQ read, write and truth query to accumulate their time (the I/O figure)."""
 
-    def __init__(self, clock, read, write):
+    def __init__(self, clock, read, write, truth=None):
         self.clock = clock
         self._read = read
         self._write = write
+        self._truth = truth
         self.acc = 0.0
+
+    def truth(self):
+        c = self.clock
+        t = c()
+        v = self._truth()
+        self.acc += c() - t
+        return v
 
     def read(self, ch):
         c = self.clock
@@ -244,9 +255,12 @@ class Executive:
         self.disable_gc = disable_gc
         self.io = None
         if hasattr(body, "read") and hasattr(body, "write"):
-            self.io = _TimedIO(self.clock, body.read, body.write)
+            truth = getattr(body, "truth_of", None)
+            self.io = _TimedIO(self.clock, body.read, body.write, truth)
             body.read = self.io.read
             body.write = self.io.write
+            if truth is not None:   # ControlPeriod's truth channel (emulators): I/O on a link too
+                body.truth_of = self.io.truth
         self.k = 0             # next slot
         self.t0 = None
         self._stop = False
@@ -255,30 +269,31 @@ class Executive:
         """Ask the loop to return before its next slot (safe from a signal handler)."""
         self._stop = True
 
-    def start(self, lead=None):
-        """Fix the grid: slot 0 is due ``lead`` seconds from now (default one period)."""
-        self.t0 = self.clock() + (self.period if lead is None else lead)
+    def start(self, lead=None, t0=None):
+        """Fix the grid: slot 0 is due at ``t0`` (a clock() value; e.g. phase-locked to a DAQ's sample
+        stream) or ``lead`` seconds from now (default one period)."""
+        self.t0 = t0 if t0 is not None else self.clock() + (self.period if lead is None else lead)
         self.k = 0
         self._stop = False
 
-    def run(self, n=None, duration=None):
-        """Start a new grid and run ``n`` slots (or ``duration`` seconds of slots; neither: until
-        request_stop). Returns the stats. Exceptions from the body propagate after the loop ends."""
+    def run(self, n=None, duration=None, t0=None):
+        """Start a new grid (at ``t0`` if given) and run ``n`` slots (or ``duration`` seconds of slots;
+        neither: until request_stop). Returns the stats. Exceptions from the body propagate."""
         if n is None and duration is not None:
             n = int(duration / self.period + 0.5)
-        self.start()
-        self.run_slots(n)
-        return self.stats
+        return self.run_slots(n, fresh=True, t0=t0)
 
-    def run_slots(self, n=None):
-        """Run slots k .. k+n-1 of the current grid (n None: until request_stop)."""
-        if self.t0 is None:
-            self.start()
-        end_k = (1 << 62) if n is None else self.k + n
+    def run_slots(self, n=None, fresh=False, t0=None):
+        """Run slots k .. k+n-1 of the current grid (n None: until request_stop); ``fresh`` (or no
+        grid yet) starts a new grid, one period from now or at ``t0``, after the set-up below."""
         was_enabled = gc.isenabled() if hasattr(gc, "isenabled") else True
         if self.disable_gc:
+            # Collected before the grid is fixed: a full collection can take milliseconds.
             gc.collect()
             gc.disable()
+        if fresh or self.t0 is None:
+            self.start(t0=t0)
+        end_k = (1 << 62) if n is None else self.k + n
         cpu = cpu_time()
         w0 = self.clock()
         try:
@@ -326,8 +341,12 @@ class Executive:
                     sleep(deadline - now)
                     now = clock()
             err = now - deadline
+            if err > st.max_late:
+                st.max_late = err
             if err >= P and skip:
                 late = int(err / P)
+                if late > end_k - k:   # a stall past the end of the run drops only the slots left
+                    late = end_k - k
                 k += late
                 st.skipped += late
                 st.misses += late

@@ -1,0 +1,134 @@
+"""Timing-jitter injection for the lockstep emulated rig: ``JitteredRig``, a ``MaglevRig`` whose
+sampling instants and actuation delays are perturbed by a seeded distribution.
+
+Period k has the nominal instant t_k = k*dt. In a real loop the controller's sample is taken a
+little after t_k and its new voltage reaches the coil a little later still; here:
+
+* the sample of period k is taken at s_k = t_k + delta_k (``sample_us`` spread);
+* the voltage u_k written in period k takes effect at a_k = t_k + max(tau_k, delta_k)
+  (``delay_us`` spread); until then the previous voltage u_(k-1) is held. The max keeps it causal: a
+  write cannot take effect before the sample it answers was taken.
+
+So one write integrates the plant over two sub-intervals, [s_k, a_k] with u_(k-1) and
+[a_k, s_(k+1)] with u_k, each by ``MaglevPlant.step(volts, dt, t)`` (its RK4 with ``substeps``).
+delta and tau are drawn independently per period:
+
+    uniform   U[0, spread]
+    gaussian  |N(0, spread)|  (half-normal with scale ``spread``: latencies are never negative)
+
+both clipped to [0, 0.999*dt], so each instant stays inside its own period and a_k < s_(k+1). The
+first sample (t = 0) is not delayed. ``rig.t`` is the actual sample instant s_k and ``rig.truth`` is
+the plant's truth there; the controller still computes with the nominal t_k, exactly as a real loop
+that believes its timer. With both spreads 0 the rig is bit-for-bit the plain lockstep MaglevRig.
+
+The delays come from their own PCG64 streams (``jitter_seed``), independent of the sensor noise, so
+changing the spread never changes the noise sequence. They are drawn in blocks (no numpy per period).
+"""
+from __future__ import annotations
+
+import math
+import numbers
+
+import numpy as np
+
+from hil.maglev import MaglevRig
+
+DISTRIBUTIONS = ("uniform", "gaussian")
+_BLOCK = 4096
+_MAX_FRACTION = 0.999   # of dt: the latest instant a delayed sample or actuation may fall on
+
+
+def _spread(name, value):
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value) or value < 0:
+        raise ValueError(f"JitteredRig: {name} must be a finite number of microseconds >= 0, got {value!r}")
+    return float(value)
+
+
+class _DelayStream:
+    """Seeded delays in seconds, clipped to [0, cap], handed out one by one from blocks."""
+
+    def __init__(self, rng, dist, spread_s, cap_s):
+        self.rng = rng
+        self.dist = dist
+        self.spread = spread_s
+        self.cap = cap_s
+        self.buf = []
+        self.i = 0
+
+    def next(self):
+        if self.spread == 0.0:
+            return 0.0
+        i = self.i
+        if i >= len(self.buf):
+            if self.dist == "uniform":
+                x = self.rng.uniform(0.0, self.spread, _BLOCK)
+            else:
+                x = np.abs(self.rng.normal(0.0, self.spread, _BLOCK))
+            self.buf = np.minimum(x, self.cap).tolist()
+            i = 0
+        self.i = i + 1
+        return self.buf[i]
+
+
+class JitteredRig(MaglevRig):
+    """MaglevRig with jittered sampling instants and actuation delays (module docstring).
+
+    Extra arguments: sample_us and delay_us (spreads in microseconds, default 0), dist
+    ('uniform' or 'gaussian'), jitter_seed (non-negative int, default 0). Everything else as MaglevRig.
+    """
+
+    def __init__(self, *args, sample_us: float = 0.0, delay_us: float = 0.0, dist: str = "uniform",
+                 jitter_seed: int = 0, **kwargs):
+        self.sample_us = _spread("sample_us", sample_us)
+        self.delay_us = _spread("delay_us", delay_us)
+        if dist not in DISTRIBUTIONS:
+            raise ValueError(f"JitteredRig: dist must be one of {', '.join(DISTRIBUTIONS)}, got {dist!r}")
+        self.dist = dist
+        if isinstance(jitter_seed, bool) or not isinstance(jitter_seed, numbers.Integral) or jitter_seed < 0:
+            raise ValueError(f"JitteredRig: jitter_seed must be a non-negative integer, got {jitter_seed!r}")
+        self.jitter_seed = int(jitter_seed)
+        self._sample_delay = None   # set by reset, which MaglevRig.__init__ calls
+        super().__init__(*args, **kwargs)
+
+    def reset(self, seed: int | None = None, jitter_seed: int | None = None) -> None:
+        """As MaglevRig.reset; the delay streams restart too (from ``jitter_seed`` if given)."""
+        if jitter_seed is not None:
+            if isinstance(jitter_seed, bool) or not isinstance(jitter_seed, numbers.Integral) or jitter_seed < 0:
+                raise ValueError(f"JitteredRig: jitter_seed must be a non-negative integer, got {jitter_seed!r}")
+            self.jitter_seed = int(jitter_seed)
+        cap = _MAX_FRACTION * self.dt
+        base = np.random.PCG64(self.jitter_seed)
+        self._sample_delay = _DelayStream(np.random.Generator(base), self.dist, self.sample_us * 1e-6, cap)
+        self._act_delay = _DelayStream(np.random.Generator(np.random.PCG64(self.jitter_seed).jumped()),
+                                       self.dist, self.delay_us * 1e-6, cap)
+        self._delta = 0.0          # delay of the held sample after its nominal instant
+        self._u_prev = 0.0         # the voltage still on the coil until the new one takes effect
+        self.last_actuation = 0.0  # a_k of the last write, s
+        super().reset(seed)
+
+    def step(self, volts: float) -> None:
+        """u_(k-1) until a_k, then ``volts`` until the next (delayed) sample instant; take it."""
+        dt = self.dt
+        k = self._k
+        tk = k * dt
+        d0 = self._delta
+        tau = self._act_delay.next()
+        a = tk + (tau if tau > d0 else d0)
+        pl = self.plant
+        s = self.t
+        if a > s:
+            pl.step(self._u_prev, a - s, s)
+        d1 = self._sample_delay.next()
+        k += 1
+        if d1 == 0.0 and a == tk:
+            pl.step(volts, dt, tk)          # the plain lockstep period, bit for bit
+            self.t = k * dt
+        else:
+            s1 = k * dt + d1
+            pl.step(volts, s1 - a, a)
+            self.t = s1
+        self._u_prev = volts
+        self.last_actuation = a
+        self._delta = d1
+        self._k = k
+        self._sample()
