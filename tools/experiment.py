@@ -190,28 +190,39 @@ def run_experiment(case=1, controllers=ALL, daq="sim://maglev", duration=PAPER_D
             break
         if not quiet:
             print(f"  {law}: {duration:g} s simulated in {time.perf_counter() - t0:.2f} s", flush=True)
-    w = windows(duration)
-    metrics = {"case": case, "dt_s": dt, "duration_s": duration, "daq": daq, "seed": seed,
-               "observer_form": observer_form or "proof",
-               "windows_s": {"stage1": list(w["stage1"]), "stage2": list(w["stage2"])},
-               "controllers": ctrl_metrics}
+    metrics = metrics_document(case, dt, duration, daq, ctrl_metrics, seed=seed, observer_form=observer_form or "proof")
     if aborted is not None:
         metrics["aborted"] = {"controller": aborted.law, "at_s": aborted.t, "reason": str(aborted.cause),
                               "error": type(aborted.cause).__name__}
     if out is not None:
-        out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
-        for law, log in logs.items():
-            write_csv(out / f"{law}.csv", log)
-        (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-        if figures and aborted is None:
-            plot_experiment(out, logs, case)
+        write_outputs(out, logs, metrics, case, figures=figures and aborted is None)
     if aborted is not None:
         # Outputs are on disk; now fail as the cause did (Ctrl-C stays Ctrl-C for the CLI's exit 130).
         if isinstance(aborted.cause, KeyboardInterrupt):
             raise aborted.cause
         raise aborted
     return metrics
+
+
+def metrics_document(case, dt, duration, daq, controllers, **extra):
+    """The metrics.json object of DESIGN.md section 4 (``extra`` keys go beside the required ones)."""
+    w = windows(duration)
+    doc = {"case": case, "dt_s": dt, "duration_s": duration, "daq": daq}
+    doc.update(extra)
+    doc["windows_s"] = {"stage1": list(w["stage1"]), "stage2": list(w["stage2"])}
+    doc["controllers"] = controllers
+    return doc
+
+
+def write_outputs(out, logs, metrics, case, figures=True):
+    """One CSV per controller, metrics.json and (optionally) the figures, in ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    for law, log in logs.items():
+        write_csv(out / f"{law}.csv", log)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    if figures and any(len(log) > 1 for log in logs.values()):
+        plot_experiment(out, logs, case)
 
 
 def format_table(metrics):
@@ -284,11 +295,19 @@ def plot_experiment(out, logs, case):
     finish(fig, ax, "fig14_voltage.png", "u [V]")
 
     fig, ax = plt.subplots(figsize=(9, 4))
-    ax.plot(any_log[:, 0], any_log[:, 7], "k", lw=1.0, label="true lumped uncertainty")
+    truth = any_log[:, 7]
+    if np.isfinite(truth).any():        # a real card has no truth channel
+        ax.plot(any_log[:, 0], truth, "k", lw=1.0, label="true lumped uncertainty")
+    vals = [truth[any_log[:, 0] >= 1.0]]
     for law, log in logs.items():
         if law == control.PROPOSED:
             ax.plot(log[:, 0], log[:, 6], color=colours[law], lw=0.8, label="Proposed: observer estimate")
-    ax.set_ylim(*np.percentile(any_log[any_log[:, 0] >= 1.0, 7], [0.5, 99.5]) + np.array([-2.0, 2.0]))
+            vals.append(log[log[:, 0] >= 1.0, 6])
+    # The start (ball on the stand, Delta_true = -g) would squash the scale: fit what follows 1 s.
+    vals = np.concatenate(vals)
+    vals = vals[np.isfinite(vals)]
+    if vals.size:
+        ax.set_ylim(*np.percentile(vals, [0.5, 99.5]) + np.array([-2.0, 2.0]))
     ax.set_title(f"Fig 15: lumped uncertainty and its estimate, case {case}")
     finish(fig, ax, "fig15_observer.png", "Delta [m/s^2]")
 

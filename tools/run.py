@@ -258,28 +258,19 @@ def write_run_outputs(out, session, case, figures=True, gains=None):
     log = session.log_array()
     timing = session.timing()
     (out / "timing.json").write_text(json.dumps(timing, indent=2) + "\n")
-    experiment.write_csv(out / f"{law}.csv", log)
     if len(log) < 2:
+        experiment.write_csv(out / f"{law}.csv", log)
         return None
     scored = log
     if not session.has_truth:
         scored = log.copy()
         scored[:, 1] = scored[:, 2]
     duration = float(log[-1, 0]) + session.dt   # the grid's span: skipped slots are time too
-    w = experiment.windows(duration)
-    metrics = {"case": case, "dt_s": session.dt, "duration_s": duration, "daq": session.url,
-               "realtime": True, "error_source": "truth" if session.has_truth else "measured",
-               "windows_s": {"stage1": list(w["stage1"]), "stage2": list(w["stage2"])},
-               "controllers": {law: experiment.compute_metrics(law, scored, duration, session.rig.safety.u_max_v,
-                                                               (gains or {}).get(law))}}
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    if figures:
-        try:
-            experiment.plot_experiment(out, {law: scored}, case)
-        except (ValueError, IndexError) as exc:
-            # Fig 15 needs a true uncertainty (none on a real card) and more than 1 s of log.
-            print(f"maglev run: figures after the first failing one skipped: {type(exc).__name__}: {exc}",
-                  file=sys.stderr)
+    controllers = {law: experiment.compute_metrics(law, scored, duration, session.rig.safety.u_max_v,
+                                                   (gains or {}).get(law))}
+    metrics = experiment.metrics_document(case, session.dt, duration, session.url, controllers, realtime=True,
+                                          error_source="truth" if session.has_truth else "measured")
+    experiment.write_outputs(out, {law: scored}, metrics, case, figures=figures)
     return metrics
 
 

@@ -72,7 +72,8 @@ def test_exception_tree():
     ("ftp://maglev", r"unknown scheme 'ftp:'; valid schemes: sim:, comedi:, hil-serial:, hil-can:"),
     ("maglev", r"has no scheme; valid schemes: sim:"),
     ("sim://maglev?speed=9", r"unknown option 'speed'; valid options for sim: ai_channel, ai_range, ao_channel, "
-                             r"ao_range, aref, case, dt, rig, seed"),
+                             r"ao_range, aref, case, dt, jitter_delay_us, jitter_dist, jitter_sample_us, "
+                             r"jitter_seed, rig, seed"),
     ("comedi:/dev/comedi0?case=1", r"unknown option 'case'; valid options for comedi: ai_channel, ai_range, "
                                    r"ao_channel, ao_range, aref, rig$"),
     ("sim://maglev?case=one", r"option case='one': invalid literal for int"),
@@ -99,7 +100,8 @@ def test_unknown_keyword_arguments_are_refused_and_none_means_not_given():
 
 def test_accepted_options_lets_callers_pass_only_what_a_backend_takes():
     common = {"ai_channel", "ai_range", "ao_channel", "ao_range", "aref", "rig", "rig_map"}
-    assert drivers.accepted_options("sim://maglev") == common | {"case", "seed", "dt", "plant", "sensor"}
+    jitter = {"jitter_sample_us", "jitter_delay_us", "jitter_dist", "jitter_seed"}
+    assert drivers.accepted_options("sim://maglev") == common | {"case", "seed", "dt", "plant", "sensor"} | jitter
     assert drivers.accepted_options("comedi:/dev/comedi0") == common
     with pytest.raises(DaqValueError, match="unknown scheme"):
         drivers.accepted_options("nope:")

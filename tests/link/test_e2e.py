@@ -73,8 +73,6 @@ def test_emulator_killed_driver_raises_within_three_periods_naming_the_link(serv
     assert daq.closed and daq.stats["io_errors"] >= 2 and daq.stats["safe_state_writes"] == 0
 
 
-@pytest.mark.xfail(strict=True, reason="tools/run.py Session.run: its final write_ao(0 V) raises on the dead "
-                                        "link before the log is drained (reported to the lead)")
 def test_maglev_run_emulator_killed_exits_nonzero_naming_the_link_keeps_its_log(serve, tmp_path):
     emu = serve("--link", "serial")
     out = tmp_path / "run"
