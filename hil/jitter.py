@@ -2,24 +2,26 @@
 sampling instants and actuation delays are perturbed by a seeded distribution.
 
 Period k has the nominal instant t_k = k*dt. In a real loop the controller's sample is taken a
-little after t_k and its new voltage reaches the coil a little later still; here:
+little after t_k and its new voltage reaches the coil later still, on a slow link or a busy host
+several periods later; here:
 
-* the sample of period k is taken at s_k = t_k + delta_k (``sample_us`` spread);
+* the sample of period k is taken at s_k = t_k + delta_k (``sample_us`` spread, clipped to
+  0.999*dt so each sample stays inside its own period);
 * the voltage u_k written in period k takes effect at a_k = t_k + max(tau_k, delta_k)
-  (``delay_us`` spread); until then the previous voltage u_(k-1) is held. The max keeps it causal: a
-  write cannot take effect before the sample it answers was taken.
+  (``delay_us`` spread, clipped to MAX_DELAY_PERIODS periods); until then the older voltages keep
+  the coil. The max keeps it causal (a write cannot act before the sample it answers), and the
+  actuations keep their order (a_k >= a_(k-1): a first-in first-out transport, as a bus or a queue is).
 
-So one write integrates the plant over two sub-intervals, [s_k, a_k] with u_(k-1) and
-[a_k, s_(k+1)] with u_k, each by ``MaglevPlant.step(volts, dt, t)`` (its RK4 with ``substeps``).
+One write integrates the plant from s_k to s_(k+1) over the sub-intervals between the actuation
+instants that fall in it, each by ``MaglevPlant.step(volts, dt, t)`` (its RK4 with ``substeps``).
 delta and tau are drawn independently per period:
 
     uniform   U[0, spread]
     gaussian  |N(0, spread)|  (half-normal with scale ``spread``: latencies are never negative)
 
-both clipped to [0, 0.999*dt], so each instant stays inside its own period and a_k < s_(k+1). The
-first sample (t = 0) is not delayed. ``rig.t`` is the actual sample instant s_k and ``rig.truth`` is
-the plant's truth there; the controller still computes with the nominal t_k, exactly as a real loop
-that believes its timer. With both spreads 0 the rig is bit-for-bit the plain lockstep MaglevRig.
+The first sample (t = 0) is not delayed. ``rig.t`` is the actual sample instant s_k and ``rig.truth``
+is the plant's truth there; the controller still computes with the nominal t_k, exactly as a real
+loop that believes its timer. With both spreads 0 the rig is bit-for-bit the plain lockstep MaglevRig.
 
 The delays come from their own PCG64 streams (``jitter_seed``), independent of the sensor noise, so
 changing the spread never changes the noise sequence. They are drawn in blocks (no numpy per period).
@@ -31,11 +33,14 @@ import numbers
 
 import numpy as np
 
+from collections import deque
+
 from hil.maglev import MaglevRig
 
 DISTRIBUTIONS = ("uniform", "gaussian")
 _BLOCK = 4096
-_MAX_FRACTION = 0.999   # of dt: the latest instant a delayed sample or actuation may fall on
+_MAX_FRACTION = 0.999      # of dt: the latest instant a delayed sample may fall on
+MAX_DELAY_PERIODS = 100    # the longest actuation delay, in periods
 
 
 def _spread(name, value):
@@ -96,38 +101,50 @@ class JitteredRig(MaglevRig):
             if isinstance(jitter_seed, bool) or not isinstance(jitter_seed, numbers.Integral) or jitter_seed < 0:
                 raise ValueError(f"JitteredRig: jitter_seed must be a non-negative integer, got {jitter_seed!r}")
             self.jitter_seed = int(jitter_seed)
-        cap = _MAX_FRACTION * self.dt
         base = np.random.PCG64(self.jitter_seed)
-        self._sample_delay = _DelayStream(np.random.Generator(base), self.dist, self.sample_us * 1e-6, cap)
+        self._sample_delay = _DelayStream(np.random.Generator(base), self.dist, self.sample_us * 1e-6,
+                                          _MAX_FRACTION * self.dt)
         self._act_delay = _DelayStream(np.random.Generator(np.random.PCG64(self.jitter_seed).jumped()),
-                                       self.dist, self.delay_us * 1e-6, cap)
+                                       self.dist, self.delay_us * 1e-6, MAX_DELAY_PERIODS * self.dt)
         self._delta = 0.0          # delay of the held sample after its nominal instant
-        self._u_prev = 0.0         # the voltage still on the coil until the new one takes effect
+        self._u_prev = 0.0         # the voltage on the coil now
+        self._pending = deque()    # (instant, volts) written but not yet acting, in order
         self.last_actuation = 0.0  # a_k of the last write, s
         super().reset(seed)
 
     def step(self, volts: float) -> None:
-        """u_(k-1) until a_k, then ``volts`` until the next (delayed) sample instant; take it."""
+        """Queue ``volts`` to act at a_k; integrate to the next (delayed) sample instant through the
+        actuations that fall before it; take the sample."""
         dt = self.dt
         k = self._k
         tk = k * dt
         d0 = self._delta
         tau = self._act_delay.next()
         a = tk + (tau if tau > d0 else d0)
-        pl = self.plant
-        s = self.t
-        if a > s:
-            pl.step(self._u_prev, a - s, s)
+        if a < self.last_actuation:
+            a = self.last_actuation            # first in, first out
         d1 = self._sample_delay.next()
         k += 1
-        if d1 == 0.0 and a == tk:
-            pl.step(volts, dt, tk)          # the plain lockstep period, bit for bit
+        pl = self.plant
+        s = self.t
+        if d1 == 0.0 and a == tk and not self._pending:
+            pl.step(volts, dt, tk)             # the plain lockstep period, bit for bit
+            self._u_prev = volts
             self.t = k * dt
         else:
             s1 = k * dt + d1
-            pl.step(volts, s1 - a, a)
+            pending = self._pending
+            pending.append((a, volts))
+            u = self._u_prev
+            while pending and pending[0][0] <= s1:
+                at, v = pending.popleft()
+                if at > s:
+                    pl.step(u, at - s, s)
+                    s = at
+                u = v
+            pl.step(u, s1 - s, s)
+            self._u_prev = u
             self.t = s1
-        self._u_prev = volts
         self.last_actuation = a
         self._delta = d1
         self._k = k

@@ -280,9 +280,9 @@ def main(args):
             raise UsageError(f"--duration {args.duration}: must be a positive number of seconds")
         if not (math.isfinite(args.dt) and args.dt > 0):
             raise UsageError(f"--dt {args.dt}: must be a positive number of seconds")
-        if max(spreads) * 1e-6 >= args.dt:
-            print(f"maglev jitter: spreads beyond the period ({args.dt * 1e6:g} us) are clipped to 0.999 dt",
-                  file=sys.stderr)
+        if max(spreads) * 1e-6 >= args.dt and args.jitter != "delay":
+            print(f"maglev jitter: sampling-instant delays beyond the period ({args.dt * 1e6:g} us) are clipped "
+                  "to 0.999 dt; actuation delays may span periods (up to 100)", file=sys.stderr)
         rig = load_rig(args.rig)
 
         def progress(spread, m):

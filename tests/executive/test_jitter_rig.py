@@ -96,3 +96,33 @@ def test_doubling_spread_interpolates_and_says_never():
     assert doubling_spread([0, 100, 200], [1.0, 1.2, 1.9]) is None
     assert doubling_spread([0, 50], [1.0, 2.0]) == 50
     assert parse_spreads("400,50") == [0.0, 50.0, 400.0]
+
+
+def test_actuation_delays_beyond_a_period_act_in_order():
+    """Latencies of several periods: every write acts once, in the order written, no earlier than its
+    period, and the plant matches a hand integration through the queued actuation instants."""
+    from collections import deque
+    rig = JitteredRig(case=1, seed=0, dt=DT, sample_us=0.0, delay_us=5000.0, jitter_seed=9)
+    ref = MaglevPlant(rig.plant_params, case=1)
+    pending, u_now, acts = deque(), 0.0, []
+    volts = [3.9, 4.2, 3.0, 3.6, 4.4, 2.0] * 80
+    for k, u in enumerate(volts):
+        s = rig.t
+        rig.step(u)
+        a = rig.last_actuation
+        acts.append(a)
+        assert a >= k * DT
+        pending.append((a, u))
+        s1 = rig.t
+        while pending and pending[0][0] <= s1:
+            at, v = pending.popleft()
+            if at > s:
+                ref.step(u_now, at - s, s)
+                s = at
+            u_now = v
+        ref.step(u_now, s1 - s, s)
+        assert (rig.plant.h, rig.plant.h_dot) == (ref.h, ref.h_dot)
+    assert all(b >= a for a, b in zip(acts, acts[1:]))            # first in, first out
+    lat = np.array(acts) - np.arange(len(acts)) * DT
+    assert lat.max() > 2 * DT                                      # really several periods late
+    assert lat.max() <= 5000e-6 + 1e-12       # a_k <= max over j <= k of (t_j + tau_j) <= t_k + 5 ms
