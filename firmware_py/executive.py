@@ -76,7 +76,7 @@ class Histogram:
         self.width = width
         self.inv = 1.0 / width
         self.nbins = nbins
-        self.counts = array("l", [0]) * (nbins + 2)   # [0] underflow, [1..nbins] bins, [nbins+1] overflow
+        self.counts = array("l", [0] * (nbins + 2))   # [0] underflow, [1..nbins] bins, [nbins+1] overflow
         self.reset()
 
     def reset(self):

@@ -26,7 +26,7 @@ class LogRing:
         if capacity < 1:
             raise ValueError("LogRing capacity must be >= 1 row, got %r" % (capacity,))
         self.capacity = capacity
-        self.data = array("d", [0.0]) * (capacity * NCOL)
+        self.data = array("d", [0.0] * (capacity * NCOL))   # (array * n is CPython-only)
         self.written = 0     # rows ever written
         self.drained = 0     # rows ever handed to drain()
 

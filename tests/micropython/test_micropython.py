@@ -17,6 +17,8 @@ ROOT = Path(__file__).resolve().parents[2]
 HERE = Path(__file__).parent
 # The modules a target needs for the control period (the step path).
 STEP_MODULES = ("libm", "fmath", "control", "differentiator", "reference", "period")
+# Compiled by mpy-cross too: what a target needs besides the step path.
+TARGET_MODULES = STEP_MODULES + ("executive",)
 ALLOWED_IMPORTS = {"math", "array"}
 # libm reads sys.implementation and, on CPython only, os.environ to choose its set once at import.
 ALLOWED_EXTRA = {"libm": {"sys", "os"}}
@@ -38,7 +40,7 @@ def source_files():
 
 def mpy_files(tmp_path):
     files = [("/lib/firmware_py/__init__.py", b"")]
-    for m in STEP_MODULES:
+    for m in TARGET_MODULES:
         out = tmp_path / f"{m}.mpy"
         r = subprocess.run([sys.executable, "-m", "mpy_cross", "-o", str(out), str(ROOT / "firmware_py" / f"{m}.py")],
                            capture_output=True, text=True)
@@ -129,3 +131,59 @@ print(binascii.hexlify(out).decode())
     portable_cpython = np.array([libm.p_sin(x) for x in xs])
     assert np.sum(got[:, 0] != native_cpython) > 0          # the platforms' libms disagree somewhere
     assert np.array_equal(got[:, 1], portable_cpython)       # the portable set never does
+
+
+EXECUTIVE_RUN = """
+from firmware_py import executive
+
+
+class Clock:
+    # Time advances by sleeping, by the body's simulated compute time and by 1 us per clock read
+    # (so a spin wait ends): every run is exact and the same on any interpreter.
+    def __init__(self):
+        self.t = 0.0
+
+    def now(self):
+        self.t += 1e-6
+        return self.t
+
+    def sleep(self, d):
+        if d > 0.0:
+            self.t += d
+
+
+class Body:
+    def __init__(self):
+        self.k = 0
+        self.starts = []
+
+    def step(self, t):
+        self.starts.append(clock.t)
+        self.k += 1
+        # 200 us of work, and every 7th slot overruns by 1.5 periods
+        clock.t += 0.0002 if self.k % 7 else 0.0025
+        return 0.0
+
+
+for overrun in ("skip", "catchup"):
+    clock = Clock()
+    body = Body()
+    exe = executive.Executive(body, 0.001, clock=clock.now, sleep=clock.sleep, wait="spin", overrun=overrun,
+                              margin=0.0001, disable_gc=False)
+    st = exe.run(60, t0=0.0)
+    print(overrun, body.k, st.misses, " ".join("%.9f" % s for s in body.starts))
+"""
+
+
+def test_executive_schedules_identically_under_micropython(node):
+    """The fixed-rate executive, on an injected clock, makes the same slot decisions (which slots run,
+    when they start, which ones miss) under MicroPython as under CPython."""
+    files = source_files() + [("/lib/firmware_py/executive.py", (ROOT / "firmware_py" / "executive.py").read_bytes())]
+    mp = run_mp(node, files, EXECUTIVE_RUN).strip().splitlines()
+    r = subprocess.run([sys.executable, "-c", EXECUTIVE_RUN], capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert r.returncode == 0, r.stderr
+    cp = r.stdout.strip().splitlines()
+    assert mp == cp
+    skip, catch = (line.split() for line in cp)
+    assert int(skip[1]) < 60 and int(catch[1]) == 60     # skip dropped slots; catchup ran them all
+    assert 0 < int(skip[2]) < 60 and 0 < int(catch[2]) < 60
