@@ -24,7 +24,6 @@ import statistics
 import time
 from pathlib import Path
 
-import numpy as np
 
 from firmware_py import control, libm
 from firmware_py.differentiator import FilteredDifference, Levant
