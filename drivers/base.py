@@ -206,16 +206,8 @@ class DAQ(abc.ABC):
 
     def read_ai(self, channel: int) -> float:
         """Volts on an AI channel at its selected range; DaqRangeError if the code is 0 or maxdata."""
-        try:
-            ch, r, aref, lo, span, md = self._ai[channel]
-        except (KeyError, TypeError) as exc:
-            raise self._lookup_error(self.board.ai, channel, "read_ai") from exc
-        try:
-            code = self._read_ai_code(ch, r, aref)
-        except DaqError:
-            self.stats["io_errors"] += 1
-            raise
-        self.stats["ai_reads"] += 1
+        code = self._checked_code(channel, "read_ai")
+        ch, _, _, lo, span, md = self._ai[channel]
         if 0 < code < md:
             return lo + code * span / md
         self.stats["ai_out_of_range"] += 1
@@ -243,10 +235,14 @@ class DAQ(abc.ABC):
 
     def read_ai_code(self, channel: int) -> int:
         """The raw code of an AI channel at its selected range (0 and maxdata included)."""
+        return self._checked_code(channel, "read_ai_code")
+
+    def _checked_code(self, channel, op: str) -> int:
+        """The channel check, the backend's raw read and its counters, for read_ai and read_ai_code."""
         try:
             ch, r, aref, _, _, _ = self._ai[channel]
         except (KeyError, TypeError) as exc:
-            raise self._lookup_error(self.board.ai, channel, "read_ai_code") from exc
+            raise self._lookup_error(self.board.ai, channel, op) from exc
         try:
             code = self._read_ai_code(ch, r, aref)
         except DaqError:
