@@ -682,7 +682,10 @@ class Emulator:
 
     def _peer_gone(self, exc, wake_fd=None) -> str | None:
         """Coil off; wait up to linger_s for the peer to reopen the port (a new controller run)."""
-        self._coil_off("peer_gone")
+        # silent_s on the emulator's own clock, so "coil off within the watchdog time" can be read
+        # without trusting the scheduling of whoever killed the peer.
+        silent = (self.k - self.last_cmd) * self.rig.dt if self.realtime else self.clock() - self.last_cmd
+        self._coil_off("peer_gone", silent_s=silent if self.armed else None)
         self.log("peer_gone", detail=str(exc))
         self.armed = False
         self.tripped = False

@@ -191,6 +191,26 @@ class _RawPty:
         _stop(self.proc)
 
 
+def _time_dead_peer(procs, daqs) -> dict:
+    """Kill each emulator and time the driver's next coil write until it raises: what the control
+    loop sees of a dead peer (the tests count it in periods; this says how long it took here)."""
+    import drivers
+
+    out = {}
+    for proc, (link, daq) in zip(procs, daqs.items()):
+        proc.kill()
+        proc.wait()
+        t0 = time.perf_counter_ns()
+        try:
+            daq.write_ao(daq.coil_channel, 1.0)
+        except drivers.DaqError as exc:
+            out[link] = {"raised_after_us": round((time.perf_counter_ns() - t0) / 1000.0, 1),
+                         "error": type(exc).__name__}
+        else:
+            out[link] = {"raised_after_us": None, "error": "none: the write after the kill succeeded"}
+    return out
+
+
 def bench_link(duration_s: float = 3.0, truth: bool = False, block: int = 50, warmup: int = 200) -> dict:
     """Round trips in microseconds (p50, p99, max, n): a coil command -> the next sample, lockstep,
     through the hil-serial and hil-can drivers against spawned emulators, and a raw pty echo of a
@@ -226,6 +246,7 @@ def bench_link(duration_s: float = 3.0, truth: bool = False, block: int = 50, wa
                     t0 = clock()
                     step()
                     out.append(clock() - t0)
+        dead = _time_dead_peer(procs, daqs)
     finally:
         for daq in daqs.values():
             daq.close()
@@ -234,6 +255,7 @@ def bench_link(duration_s: float = 3.0, truth: bool = False, block: int = 50, wa
         for proc in procs:
             _stop(proc)
     res = {k: _percentiles(v) for k, v in rtt.items()}
+    res["emulator_killed"] = dead
     res["serial_p99_over_raw_pty_p99"] = round(res["serial"]["p99"] / res["raw_pty"]["p99"], 3)
     res["truth"] = truth
     return res
