@@ -28,7 +28,8 @@ def _slcan_bulk_class():
 
     slcanBus._read returns the next CR- or BEL-terminated line (or None at the timeout) but fetches it
     with one pyserial read(1) per byte, ~6 us each: 130 us for one 8-byte frame. This override keeps
-    that contract and buffer and only changes how the bytes are fetched; _write likewise sends a line
+    that contract and buffer and only changes how the bytes are fetched (one os.read of all that is
+    waiting); _write likewise sends a line
     with one os.write (pyserial's write + flush cost ~8 us on a pty).
     """
     from can.interfaces.slcan import slcanBus
@@ -52,9 +53,16 @@ def _slcan_bulk_class():
                     select.select([], [fd], [], 0.1)
 
         def _read(self, timeout):
+            # pyserial's in_waiting + read cost an ioctl and a select per call, which dominate a
+            # frame's CPU time on a VM: the tty is non-blocking, so read it directly.
             buf = self._buffer
             ser = self.serialPortOrig
+            try:
+                fd = ser.fileno()
+            except Exception:
+                fd = None
             deadline = None
+            ready = False
             while True:
                 i = buf.find(b"\r")
                 j = buf.find(b"\a")
@@ -64,26 +72,28 @@ def _slcan_bulk_class():
                     line = buf[:i + 1].decode("ascii", "replace")
                     del buf[:i + 1]
                     return line
-                n = ser.in_waiting
-                if n:
-                    buf += ser.read(n)
+                if fd is None:
+                    chunk = ser.read(1)
+                else:
+                    # pyserial sets VMIN = VTIME = 0, so an empty tty reads b"" rather than EAGAIN;
+                    # b"" after select said readable is a hang-up (pyserial reports it the same way).
+                    try:
+                        chunk = os.read(fd, 65536)
+                    except BlockingIOError:
+                        chunk = b""
+                    if not chunk and ready:
+                        raise ConnectionError(f"{ser.port}: readable but no data (the emulator closed the link)")
+                    ready = False
+                if chunk:
+                    buf += chunk
                     continue
                 if deadline is None:
                     deadline = time.monotonic() + (timeout if timeout is not None else 1e9)
                 left = deadline - time.monotonic()
                 if left <= 0.0:
                     return None
-                try:
-                    fd = ser.fileno()
-                except Exception:
-                    fd = None
-                if fd is None:
-                    chunk = ser.read(1)
-                    if chunk:
-                        buf += chunk
-                elif select.select([fd], [], [], left)[0]:
-                    chunk = ser.read(max(1, ser.in_waiting))
-                    buf += chunk
+                if fd is not None:
+                    ready = bool(select.select([fd], [], [], left)[0])
 
     return SlcanBulkRead
 
