@@ -11,6 +11,8 @@ machine is shared and noisy). Keys:
   ``step_ratio_vs_simple_pid`` per controller (goal for the proposed law: <= 2.5);
   ``simple_pid_clock_step_us`` / ``step_ratio_vs_simple_pid_clock``: the same against
   ``PID.__call__(x)``, which reads time.monotonic() instead;
+* ``driver_call_us``: the DAQ layer's ``read_ai`` and ``write_ao`` (AO 1, no plant step) on sim://
+  (budget 1.5 us each);
 * ``experiment_realtime_factor``: simulated seconds per wall second of one controller (proposed) on
   sim://maglev at dt = 1 ms, full ControlPeriod with logging (goal >= 50);
 * ``differentiator_closed_loop``: the velocity candidates in the proposed controller's loop;
@@ -117,6 +119,32 @@ def bench_steps(repeats=15):
     return out
 
 
+def bench_driver(repeats=15, number=20000):
+    """The DAQ layer's own cost on sim://maglev: read_ai(0), and write_ao on AO 1 (not the coil, so
+    no plant step is in the figure); medians of loops, like the rest."""
+    import drivers
+
+    with drivers.open_daq("sim://maglev") as daq:
+        read, write = daq.read_ai, daq.write_ao
+
+        def run_read():
+            for _ in range(number):
+                read(0)
+
+        def run_write():
+            for _ in range(number):
+                write(1, 1.0)
+
+        jobs = {"read_ai": run_read, "write_ao_aux": run_write}
+        times = {k: [] for k in jobs}
+        for _ in range(repeats):
+            for k, fn in jobs.items():
+                t0 = time.perf_counter()
+                fn()
+                times[k].append(time.perf_counter() - t0)
+    return {"driver_call_us": {k: statistics.median(v) / number * 1e6 for k, v in times.items()}}
+
+
 def bench_realtime(seconds=10.0):
     from tools.experiment import run_controller
     t0 = time.perf_counter()
@@ -163,6 +191,7 @@ def bench_links():
 def run_all(repeats=15, link=True, realtime_seconds=10.0):
     res = {"machine": {"cores": __import__("os").cpu_count(), "python": __import__("platform").python_version()}}
     res.update(bench_steps(repeats))
+    res.update(bench_driver(repeats))
     res.update(bench_realtime(realtime_seconds))
     res["differentiator_closed_loop"] = differentiator_comparison()
     if link:

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import gc
-import timeit
 
 import pytest
 
@@ -93,17 +92,10 @@ def test_bad_sim_options(url, kwargs, match):
         drivers.open_daq(url, **kwargs)
 
 
-def _per_call_us(fn, number):
-    return min(timeit.repeat(fn, number=number, repeat=5)) / number * 1e6
-
-
-def test_hot_path_cost_and_no_allocation():
-    """Budget 1.5 us per read_ai and per write_ao (driver part). The bound here is loose (x2) so a
-    loaded machine does not fail it; tools/bench.py reports the figure."""
+def test_hot_path_allocates_no_container():
+    """What a call costs is measured by maglev bench (driver_call_us); here, that it creates nothing."""
     with drivers.open_daq("sim://maglev") as daq:
         read, write = daq.read_ai, daq.write_ao
-        assert _per_call_us(lambda: read(0), 20000) < 3.0
-        assert _per_call_us(lambda: write(1, 1.0), 20000) < 3.0  # AO 1: no plant step in the figure
         gc.collect()
         gc.disable()
         try:

@@ -14,5 +14,6 @@ def test_bench_writes_the_documented_keys(tmp_path, capsys):
     assert res["simple_pid_step_us"] > 0 and res["experiment_realtime_factor"] > 0
     r = res["step_ratio_vs_simple_pid"]["proposed"]
     assert abs(r - res["controller_step_us"]["proposed"] / res["simple_pid_step_us"]) < 1e-12
+    assert set(res["driver_call_us"]) == {"read_ai", "write_ao_aux"} and min(res["driver_call_us"].values()) > 0
     assert set(res["differentiator_closed_loop"]) >= {"filtered_difference_40hz", "levant_L100"}
     assert "x simple-pid" in capsys.readouterr().out
