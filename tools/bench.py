@@ -14,7 +14,7 @@ machine is shared and noisy). Keys:
 * ``driver_call_us``: the DAQ layer's ``read_ai`` and ``write_ao`` (AO 1, no plant step) on sim://
   (budget 1.5 us each);
 * ``experiment_realtime_factor``: simulated seconds per wall second of one controller (proposed) on
-  sim://maglev at dt = 1 ms, full ControlPeriod with logging (goal >= 50);
+  sim://maglev at dt = 1 ms, full ControlPeriod with logging, the median of five runs (goal >= 50);
 * ``differentiator_closed_loop``: the velocity candidates in the proposed controller's loop;
 * ``link_rtt_us``: round trips over the HIL links (tools.hil_cmd.bench_link), when available.
 """
@@ -145,13 +145,17 @@ def bench_driver(repeats=15, number=20000):
     return {"driver_call_us": {k: statistics.median(v) / number * 1e6 for k, v in times.items()}}
 
 
-def bench_realtime(seconds=10.0):
+def bench_realtime(seconds=10.0, repeats=5):
+    """One run lasts about a tenth of a second, shorter than this VM's stalls: the median of several."""
     from tools.experiment import run_controller
-    t0 = time.perf_counter()
-    run_controller("proposed", case=1, duration=seconds, dt=DT, seed=0)
-    wall = time.perf_counter() - t0
+    walls = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        run_controller("proposed", case=1, duration=seconds, dt=DT, seed=0)
+        walls.append(time.perf_counter() - t0)
+    wall = statistics.median(walls)
     return {"experiment_realtime_factor": seconds / wall, "experiment_wall_s": wall,
-            "experiment_simulated_s": seconds}
+            "experiment_simulated_s": seconds, "experiment_runs": repeats}
 
 
 CANDIDATES = {
