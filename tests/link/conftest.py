@@ -72,6 +72,7 @@ class Served:
     def __init__(self, *args):
         self.proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "hil", "serve", *args],
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+        self._seen = []
         line = self.proc.stdout.readline()
         try:
             self.url = json.loads(line)["daq"]
@@ -79,10 +80,25 @@ class Served:
             self.proc.kill()
             raise AssertionError(f"first stdout line {line!r}; stderr: {self.proc.stderr.read()}") from None
 
+    def wait_event(self, pred, timeout=10.0):
+        """Read stderr's event lines as they come until one satisfies pred; returns it. The lines read
+        stay available to events(). A guard kills the emulator (and fails the test) after timeout."""
+        guard = threading.Timer(timeout, self.proc.kill)
+        guard.start()
+        try:
+            for line in self.proc.stderr:
+                self._seen.append(line)
+                if line.startswith("{") and pred(json.loads(line)):
+                    return json.loads(line)
+        finally:
+            guard.cancel()
+        raise AssertionError(f"the emulator ended without the awaited event: {''.join(self._seen)}")
+
     def events(self):
         """The JSON event lines of stderr (after the process ended)."""
         self.proc.wait(10)
-        return [json.loads(x) for x in self.proc.stderr.read().splitlines() if x.startswith("{")]
+        lines = self._seen + self.proc.stderr.read().splitlines(keepends=True)
+        return [json.loads(x) for x in lines if x.startswith("{")]
 
     def stop(self):
         if self.proc.poll() is None:

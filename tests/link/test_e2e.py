@@ -116,17 +116,15 @@ def test_controller_killed_coil_zero_within_the_watchdog_time(serve):
         f"d = drivers.open_daq({emu.url!r} + '?timeout=1')\n"
         "d.write_ao(0, 3.0); print('up', flush=True)\n"
         "while True: d.write_ao(0, 3.0)\n")], cwd=REPO, stdout=subprocess.PIPE, text=True)
-    assert ctl.stdout.readline() == "up\n"
-    time.sleep(0.2)
+    assert ctl.stdout.readline() == "up\n"           # armed: the emulator has answered a command
     ctl.kill()
     ctl.wait(5)
     ctl.stdout.close()
-    time.sleep(0.2)
-    ev = _events_of(emu)
-    off = [e for e in ev if e["event"] == "coil_off" and e["reason"] in ("peer_gone", "watchdog")]
-    assert off and off[0]["coil_v"] == 0.0, ev
+    off = emu.wait_event(lambda e: e["event"] == "coil_off")
+    assert off["reason"] in ("peer_gone", "watchdog") and off["coil_v"] == 0.0, off
     # The emulator's own clock, from the last command it took to the coil going off.
-    assert off[0]["silent_s"] < 0.1, ev
+    assert off["silent_s"] < 0.1, off
+    ev = _events_of(emu)
     assert ev[-1]["event"] == "exit"
 
 
@@ -139,22 +137,19 @@ def test_controller_stalled_watchdog_trips_within_its_time(serve):
         "while True: d.write_ao(0, 3.0)\n")], cwd=REPO, stdout=subprocess.PIPE, text=True)
     try:
         assert ctl.stdout.readline() == "up\n"
-        time.sleep(0.2)
-        ctl.send_signal(signal.SIGSTOP)          # alive, port open, silent
         t_stop = time.time()
-        time.sleep(0.3)
-        ev = _events_of(emu)
+        ctl.send_signal(signal.SIGSTOP)          # alive, port open, silent
+        # (A trip before the stop, if this machine froze the controller for 50 ms, is not the one.)
+        trip = emu.wait_event(lambda e: e["event"] == "coil_off" and e["reason"] == "watchdog"
+                              and e["wall"] >= t_stop - 0.01)
     finally:
         ctl.kill()
         ctl.wait(5)
         ctl.stdout.close()
-    trip = [e for e in ev if e["event"] == "coil_off" and e["reason"] == "watchdog"]
-    assert trip and trip[0]["coil_v"] == 0.0
+    assert trip["coil_v"] == 0.0
     # Never early, on the emulator's own clock. How late it may be is the scheduler's business: the
-    # period count is tested on an injected clock (test_emulator.py), and here it tripped before the
-    # SIGTERM 0.3 s later.
-    assert trip[0]["silent_s"] >= 0.05
-    assert trip[0]["wall"] >= t_stop - 0.01
+    # period count is tested on an injected clock (test_emulator.py).
+    assert trip["silent_s"] >= 0.05
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
