@@ -40,7 +40,7 @@ def add_arguments(p):
     p.add_argument("--repeats", type=int, default=15, help="timed loops per figure (default 15)")
     p.add_argument("--no-link", action="store_true", help="skip the HIL link round trips")
     p.add_argument("--realtime-seconds", type=float, default=10.0,
-                   help="simulated seconds for experiment_realtime_factor (default 10)")
+                   help="simulated seconds per run for experiment_realtime_factor, the median of five runs (default 10)")
 
 
 def _samples(n=4000, seed=0):
