@@ -63,33 +63,33 @@ def overrun_script(n, at, factor):
     return c
 
 
-def test_skip_drops_the_missed_slots_and_keeps_the_grid():
-    n = 30
-    fake, body, exe = make(n, overrun_script(n, 10, 3.5), overrun="skip")
+def run_with_overrun(n, overrun):
+    """n slots, slot 10 computing for 3.5 periods: (executive, t0, slot of each call, call starts)."""
+    fake, body, exe = make(n, overrun_script(n, 10, 3.5), overrun=overrun)
     exe.start()
     t0 = exe.t0
     exe.run_slots(n)
     ts = np.round(np.frombuffer(body.ts, dtype=np.float64)[:body.calls] / P).astype(int).tolist()
+    return exe, t0, ts, np.frombuffer(body.starts, dtype=np.float64)
+
+
+def test_skip_drops_the_missed_slots_and_keeps_the_grid():
+    n = 30
+    exe, t0, ts, starts = run_with_overrun(n, "skip")
     # Slot 10 runs 3.5 periods: slots 11 and 12 are dropped, slot 13 runs half a period late.
     assert ts[:12] == list(range(11)) + [13]
     assert ts[-1] == n - 1 and len(ts) == n - 2
     st = exe.stats
     assert st.skipped == 2
     assert st.misses == 3                          # slot 10 finished late + the two dropped ones
-    starts = np.frombuffer(body.starts, dtype=np.float64)
     assert starts[11] - (t0 + 13 * P) == pytest.approx(0.5 * P, abs=2e-6)
     assert starts[12] - (t0 + 14 * P) < 1e-6       # back on the grid at once
 
 
 def test_catchup_runs_every_slot_back_to_back_then_returns_to_the_grid():
     n = 30
-    fake, body, exe = make(n, overrun_script(n, 10, 3.5), overrun="catchup")
-    exe.start()
-    t0 = exe.t0
-    exe.run_slots(n)
-    ts = np.round(np.frombuffer(body.ts, dtype=np.float64)[:body.calls] / P).astype(int).tolist()
+    exe, t0, ts, starts = run_with_overrun(n, "catchup")
     assert ts == list(range(n))                    # no slot dropped
-    starts = np.frombuffer(body.starts, dtype=np.float64)
     # Slots 11, 12, 13 start back to back right after slot 10 ends (3.5 periods after its deadline).
     for k in (11, 12, 13):
         assert starts[k] - (t0 + 10 * P) == pytest.approx(3.5 * P + (k - 11) * 100e-6, abs=2e-6)

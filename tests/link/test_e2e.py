@@ -109,14 +109,25 @@ def _events_of(emu):
     return emu.events()
 
 
-def test_controller_killed_coil_zero_within_the_watchdog_time(serve):
-    emu = serve("--link", "serial", "--watchdog-periods", "100")    # 100 ms
+def _commanding_controller(emu):
+    """A controller process sending coil commands as fast as the lockstep emulator answers; returned
+    once the emulator has answered the first, so its watchdog is armed."""
     ctl = subprocess.Popen([sys.executable, "-c", (
         "import sys, drivers\n"
         f"d = drivers.open_daq({emu.url!r} + '?timeout=1')\n"
         "d.write_ao(0, 3.0); print('up', flush=True)\n"
         "while True: d.write_ao(0, 3.0)\n")], cwd=REPO, stdout=subprocess.PIPE, text=True)
-    assert ctl.stdout.readline() == "up\n"           # armed: the emulator has answered a command
+    if ctl.stdout.readline() != "up\n":
+        ctl.kill()
+        ctl.wait(5)
+        ctl.stdout.close()
+        raise AssertionError("the controller process did not get its first command answered")
+    return ctl
+
+
+def test_controller_killed_coil_zero_within_the_watchdog_time(serve):
+    emu = serve("--link", "serial", "--watchdog-periods", "100")    # 100 ms
+    ctl = _commanding_controller(emu)
     ctl.kill()
     ctl.wait(5)
     ctl.stdout.close()
@@ -130,13 +141,8 @@ def test_controller_killed_coil_zero_within_the_watchdog_time(serve):
 
 def test_controller_stalled_watchdog_trips_within_its_time(serve):
     emu = serve("--link", "serial", "--watchdog-periods", "50")     # 50 ms
-    ctl = subprocess.Popen([sys.executable, "-c", (
-        "import sys, drivers\n"
-        f"d = drivers.open_daq({emu.url!r} + '?timeout=1')\n"
-        "d.write_ao(0, 3.0); print('up', flush=True)\n"
-        "while True: d.write_ao(0, 3.0)\n")], cwd=REPO, stdout=subprocess.PIPE, text=True)
+    ctl = _commanding_controller(emu)
     try:
-        assert ctl.stdout.readline() == "up\n"
         t_stop = time.time()
         ctl.send_signal(signal.SIGSTOP)          # alive, port open, silent
         # (A trip before the stop, if this machine froze the controller for 50 ms, is not the one.)
