@@ -21,14 +21,14 @@ import importlib
 
 from .base import DAQ
 from .board import PCI1711, Board, Range, Subdevice
-from .errors import (DaqClosedError, DaqDeviceError, DaqError, DaqLibraryError, DaqLinkError,
-                     DaqProtocolError, DaqRangeError, DaqTimeoutError, DaqValueError)
+from .errors import (DaqBusyError, DaqClosedError, DaqDeviceError, DaqError, DaqFaultError, DaqLibraryError,
+                     DaqLinkError, DaqProtocolError, DaqRangeError, DaqTimeoutError, DaqValueError)
 
 __all__ = [
     "BACKENDS", "open_daq", "accepted_options", "backend_class",
     "DAQ", "PCI1711", "Board", "Range", "Subdevice",
     "DaqError", "DaqValueError", "DaqRangeError", "DaqClosedError", "DaqTimeoutError", "DaqLinkError",
-    "DaqProtocolError", "DaqDeviceError", "DaqLibraryError",
+    "DaqProtocolError", "DaqBusyError", "DaqFaultError", "DaqDeviceError", "DaqLibraryError",
 ]
 
 #: URL scheme -> "module:Class" of its backend, imported on first use.

@@ -7,6 +7,8 @@
     +-- DaqTimeoutError(DaqError, TimeoutError)   no answer within the deadline
     +-- DaqLinkError(DaqError, ConnectionError)   the link to a remote rig broke or sent garbage
     |   +-- DaqProtocolError                      a malformed, corrupted or out-of-sequence frame
+    |   +-- DaqBusyError                          the rig is in use by another controller
+    +-- DaqFaultError(DaqError, RuntimeError)     the rig reported a fault (watchdog trip, frozen sensor)
     +-- DaqDeviceError(DaqError, OSError)         the device (comedi card) reported an error
     +-- DaqLibraryError(DaqError, OSError)        a backend's library is missing or unusable
 
@@ -42,6 +44,14 @@ class DaqLinkError(DaqError, ConnectionError):
 
 class DaqProtocolError(DaqLinkError):
     """A frame on the link was malformed, corrupted or out of sequence."""
+
+
+class DaqBusyError(DaqLinkError):
+    """The rig is in use: another controller holds the link or its session."""
+
+
+class DaqFaultError(DaqError, RuntimeError):
+    """The rig itself reported a fault: its watchdog cut the coil, or its sensor froze."""
 
 
 class DaqDeviceError(DaqError, OSError):

@@ -4,7 +4,8 @@
     hil-can:socketcan:vcan0          where a (virtual) SocketCAN interface exists
 
 Messages are hil/maglev.dbc, encoded and decoded with cantools (hil.can_codec). Options: those of
-hil-serial (timeout, open_timeout, truth, reset, seed, case; see drivers.hil_serial) plus
+hil-serial (timeout, silence, open_timeout, truth, reset, seed, case; see drivers.hil_serial: the
+same lockstep and realtime behaviour, faults and one-client rule) plus
 
     bitrate=N      passed to the python-can bus (default: the interface's own)
     fast_read=0|1  slcan only: read whatever the tty holds in one call instead of python-can's one
@@ -20,7 +21,7 @@ from hil import can_codec
 
 from .board import PCI1711
 from .errors import DaqLinkError, DaqValueError
-from .hil_serial import LINK_OPTIONS, LinkDAQ, _flag
+from .hil_serial import LINK_OPTIONS, LinkDAQ, _flag, lock_exclusive, release_exclusive
 
 
 def _slcan_bulk_class():
@@ -104,9 +105,9 @@ class HilCanDAQ(LinkDAQ):
     scheme = "hil-can"
     url_options = {**LINK_OPTIONS, "bitrate": int, "fast_read": _flag}
 
-    def __init__(self, target: str, *, timeout: float | None = None, open_timeout: float = 2.0, truth: bool = True,
-                 reset: bool = True, seed: int | None = None, case: int | None = None,
-                 bitrate: int | None = None, fast_read: bool = True, **common):
+    def __init__(self, target: str, *, timeout: float | None = None, open_timeout: float = 2.0,
+                 silence: float | None = None, truth: bool = True, reset: bool = True, seed: int | None = None,
+                 case: int | None = None, bitrate: int | None = None, fast_read: bool = True, **common):
         import can
 
         interface, sep, channel = target.partition(":")
@@ -133,8 +134,10 @@ class HilCanDAQ(LinkDAQ):
             self._dec = can_codec.CanDecoder(can_codec.TO_CONTROLLER_IDS)
             self._enc = can_codec.CanEncoder()
             super().__init__(PCI1711, **common)
-            self._setup(timeout=timeout, open_timeout=open_timeout, truth=truth, reset=reset, seed=seed,
-                        case=case, decoder_stats=self._dec.stats)
+            if interface == "slcan":
+                lock_exclusive(self._bus.serialPortOrig.fileno(), self.link_name)
+            self._setup(timeout=timeout, open_timeout=open_timeout, silence=silence, truth=truth, reset=reset,
+                        seed=seed, case=case, decoder_stats=self._dec.stats)
             self._dec.stats = self.stats
             self._start()
         except BaseException:
@@ -181,6 +184,8 @@ class HilCanDAQ(LinkDAQ):
 
     def _close_link(self) -> None:
         try:
+            if hasattr(self._bus, "serialPortOrig"):   # slcan: the tty we marked exclusive
+                release_exclusive(self._bus.serialPortOrig.fileno())
             self._bus.shutdown()
         except (self._can.CanError, OSError):
             pass

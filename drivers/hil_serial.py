@@ -5,25 +5,41 @@
 The emulator (``maglev hil serve --link serial``) prints the URL to open. Options (besides the common
 ones of drivers.base):
 
-    timeout=S       deadline for the sample that answers a coil command (lockstep) or for the next
-                    streamed sample (realtime), s. Default: 0.003 (three 1 ms periods) against a
-                    realtime emulator; 0.1 in lockstep, where no deadline is physical and a loaded
-                    machine may pause a process for milliseconds. A dead emulator on a pty is seen
-                    at once either way (hangup). A sample missing at the deadline raises
-                    DaqTimeoutError naming the link; the held value is never silently repeated.
+    timeout=S       lockstep: deadline for the sample that answers a coil command (default 0.1: no
+                    deadline is physical there, and a loaded machine may pause a process for
+                    milliseconds). Realtime: how long one read waits for its conversion (default
+                    0.0005, half a 1 kHz period, so a late answer never costs the period): past it the
+                    read returns the newest sample it has, counted in ``late_samples`` (and in
+                    ``held_uses`` when that sample had already been returned).
+    silence=S       realtime: the silence budget. A read raises DaqTimeoutError, naming the budget and
+                    the silence it measured, once no sample has arrived for longer than S. Default
+                    0.02 s: in 20 ms a ball let go from rest falls g t^2/2 = 2 mm, a sixth of the way
+                    from the operating point (15 mm) to the stand (26 mm); the emulator's own watchdog
+                    (100 ms) stays the last resort.
     open_timeout=S  deadline for the emulator's first answer when opening (default 2)
     truth=0|1       ask for the truth message after each sample (default 1; truth() then returns None)
     reset=0|1       reset the emulated rig when opening (default 1): every open starts at t = 0
     seed=N, case=N  reset with this seed / select this disturbance case when opening
+    baudrate=N      of a real serial port (default 1000000; a pty ignores it)
 
 Lockstep (the emulator's default mode): write_ao on the coil channel sends the command and waits for
 the next period's sample; read_ai returns the held sample (an AI channel or range not yet in the
-sample is requested from the emulator once, then streamed). Realtime: read_ai waits for a sample newer
-than the one it last returned for that channel. The link carries no digital lines: DO is kept here
-and DI reads it back (a loopback, as on sim://).
+sample is requested from the emulator once, then sent with every sample). Realtime: read_ai is a
+software-triggered conversion, as on the PCI-1711: it sends CONVERT with a fresh tag and waits (up to
+``timeout``) for the sample stamped with it; write_ao sends the command and returns. The link carries
+no digital lines: DO is kept here and DI reads it back (a loopback, as on sim://).
 
-Counters in daq.stats: timeouts, crc_errors, seq_gaps, stale_samples, frames_ok, short_frames,
-bad_version, unknown_type, bad_payload, framing_errors, frames_tx, link_errors, watchdog_flags.
+One client per link: the port is locked (flock) and marked exclusive (TIOCEXCL) when opened, and the
+emulator refuses a reset while another controller's session is live; both give DaqBusyError, "the rig
+is in use". close() drives 0 V and releases the session.
+
+Faults the emulator reports in its Status reach the controller: a watchdog trip or a frozen sensor
+makes the next read raise DaqFaultError; bad frames it received are an event. Each is recorded in
+``daq.events`` (``{"at": clock(), "event": name, "detail": text}``).
+
+Counters in daq.stats: timeouts, late_samples, held_uses, crc_errors, seq_gaps, stale_samples,
+frames_ok, short_frames, bad_version, unknown_type, bad_payload, framing_errors, frames_tx,
+link_errors, watchdog_flags.
 """
 from __future__ import annotations
 
@@ -38,7 +54,7 @@ from hil.wire import Sample, Status, TruthMsg
 
 from .base import DAQ
 from .board import PCI1711
-from .errors import DaqLinkError, DaqTimeoutError, DaqValueError
+from .errors import DaqBusyError, DaqFaultError, DaqLinkError, DaqTimeoutError, DaqValueError
 
 
 def _flag(text: str) -> bool:
@@ -56,16 +72,44 @@ def _positive(text: str) -> float:
     return x
 
 
-LINK_OPTIONS = {"timeout": _positive, "open_timeout": _positive, "truth": _flag, "reset": _flag,
-                "seed": int, "case": int}
+LINK_OPTIONS = {"timeout": _positive, "open_timeout": _positive, "silence": _positive, "truth": _flag,
+                "reset": _flag, "seed": int, "case": int}
 
 LOCKSTEP_TIMEOUT = 0.1     # s, default deadline against a lockstep emulator
-REALTIME_TIMEOUT = 0.003   # s, three 1 ms periods, against a realtime one
-_LINK_STATS = ("timeouts", "stale_samples", "frames_tx", "link_errors", "watchdog_flags")
+REALTIME_WAIT = 0.0005     # s, default wait of one realtime conversion
+SILENCE_BUDGET = 0.02      # s, default realtime silence budget (see the module docstring)
+_LINK_STATS = ("timeouts", "late_samples", "held_uses", "stale_samples", "frames_tx", "link_errors",
+               "watchdog_flags")
+
+
+def lock_exclusive(fd: int, link_name: str) -> None:
+    """One client per port: flock it (holds for root too) and mark the tty exclusive (TIOCEXCL)."""
+    import fcntl
+    import termios
+
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        raise DaqBusyError(f"{link_name}: the rig is in use: another controller has this port open") from None
+    try:
+        fcntl.ioctl(fd, termios.TIOCEXCL)
+    except OSError:   # not a tty (a socket:// URL, ...): the lock above is all there is
+        pass
+
+
+def release_exclusive(fd: int) -> None:
+    """Undo TIOCEXCL before closing: it outlives the close, and would lock out the next controller."""
+    import fcntl
+    import termios
+
+    try:
+        fcntl.ioctl(fd, termios.TIOCNXCL)
+    except OSError:
+        pass
 
 
 class LinkDAQ(DAQ):
-    """What both HIL links share: the held sample, lockstep/realtime waiting, truth, counters.
+    """What both HIL links share: the held sample, lockstep/realtime reading, truth, faults, counters.
 
     A subclass provides _send_command, _send_control, _poll(timeout) (process what arrives, raising
     DaqLinkError if the link is gone) and _close_link, and calls _start() at the end of __init__.
@@ -74,11 +118,11 @@ class LinkDAQ(DAQ):
     url_options = LINK_OPTIONS
     link_name = ""
 
-    def _setup(self, *, timeout, open_timeout, truth, reset, seed, case, decoder_stats):
-        for name, v in (("timeout", timeout), ("open_timeout", open_timeout)):
-            if v is None and name == "timeout":
+    def _setup(self, *, timeout, open_timeout, silence, truth, reset, seed, case, decoder_stats):
+        for name, v in (("timeout", timeout), ("open_timeout", open_timeout), ("silence", silence)):
+            if v is None and name != "open_timeout":
                 continue
-            if not (isinstance(v, (int, float)) and v > 0.0):
+            if not (isinstance(v, (int, float)) and 0.0 < v < float("inf")):
                 raise DaqValueError(f"{self.url}: {name} must be a positive number of seconds, got {v!r}")
         if seed is not None and (not isinstance(seed, int) or seed < 0):
             raise DaqValueError(f"{self.url}: seed must be a non-negative integer, got {seed!r}")
@@ -87,6 +131,7 @@ class LinkDAQ(DAQ):
         self._timeout_given = timeout
         self.timeout = float(timeout) if timeout is not None else LOCKSTEP_TIMEOUT
         self.open_timeout = float(open_timeout)
+        self.silence = float(silence) if silence is not None else SILENCE_BUDGET
         self._want_truth = bool(truth)
         self._reset = bool(reset)
         self._seed = seed
@@ -96,12 +141,16 @@ class LinkDAQ(DAQ):
         for k in _LINK_STATS:
             self.stats[k] = 0
         self._held = {}            # channel -> (range index, code) of the held sample
-        self._period = -1          # its period index
-        self._consumed = set()     # realtime: channels already returned from the held sample
+        self._period = -1          # its period (lockstep) or conversion tag (realtime)
+        self._returned = -1        # realtime: the period last returned by a read
+        self._tag = 0              # realtime: the last conversion tag sent
+        self._last_rx = time.monotonic()
         self._truth_msg = None
         self._opening = False      # during the handshake (see _start)
         self.status = None         # the emulator's last Status
         self.realtime = False
+        self.events = []
+        self._fault = None
         self._do = 0
 
     # ------------------------------------------------------------------------- messages in
@@ -109,6 +158,7 @@ class LinkDAQ(DAQ):
         cls = msg.__class__
         if cls is Sample:
             p = msg.period
+            self._last_rx = time.monotonic()
             if self._opening:
                 # Whatever the emulator still sent to a previous session may come first; the reset's
                 # period-0 sample then counts, older or not.
@@ -121,7 +171,6 @@ class LinkDAQ(DAQ):
             if p > self._period:
                 self._period = p
                 self._held = {ch: (rng, code) for ch, rng, code in msg.codes}
-                self._consumed.clear()
             elif p == self._period:  # the answer to an AI channel request: same period, more channels
                 for ch, rng, code in msg.codes:
                     self._held[ch] = (rng, code)
@@ -130,12 +179,34 @@ class LinkDAQ(DAQ):
         elif cls is TruthMsg:
             self._truth_msg = msg
         elif cls is Status:
-            old = self.status
-            self.status = msg
-            self._status_after = True
-            self.realtime = bool(msg.flags & wire.FLAG_REALTIME)
-            if msg.flags & wire.FLAG_WATCHDOG and not (old and old.flags & wire.FLAG_WATCHDOG):
-                self.stats["watchdog_flags"] += 1
+            self._on_status(msg)
+
+    def _on_status(self, msg) -> None:
+        old = self.status.flags if self.status is not None else 0
+        self.status = msg
+        self._status_after = True
+        self.realtime = bool(msg.flags & wire.FLAG_REALTIME)
+        if self._opening:
+            if msg.flags & wire.FLAG_BUSY:
+                raise DaqBusyError(f"{self.link_name}: the rig is in use: the emulator refused to reset it "
+                                   "under another controller's live session")
+            return   # what a previous session left in the port says nothing of this one
+        rising = msg.flags & ~old
+        if rising & wire.FLAG_WATCHDOG:
+            self.stats["watchdog_flags"] += 1
+            self._event("watchdog", "the emulator's watchdog cut the coil to 0 V (no valid coil command "
+                                    "within its watchdog time)", fault=True)
+        if rising & wire.FLAG_FROZEN:
+            self._event("sensor_frozen", "the emulator reports its sensor frozen", fault=True)
+        if rising & wire.FLAG_PEER_ERRORS:
+            self._event("peer_errors", f"the emulator received {msg.rx_bad} bad frame(s) from this controller")
+        if msg.flags & wire.FLAG_BUSY:
+            self._event("busy", "another opener tried to reset the rig during this session")
+
+    def _event(self, name: str, detail: str, fault: bool = False) -> None:
+        self.events.append({"at": time.monotonic(), "event": name, "detail": detail})
+        if fault and self._fault is None:
+            self._fault = f"{self.link_name}: {detail}"
 
     def _wait(self, done, what: str, timeout: float | None = None) -> None:
         """Poll the link until done() or the deadline; DaqTimeoutError names the link and the wait."""
@@ -154,42 +225,90 @@ class LinkDAQ(DAQ):
 
     # ------------------------------------------------------------------------- the DAQ hooks
     def _start(self) -> None:
-        """Handshake: configure the sensor channel, truth, reset; wait for the emulator's answer."""
+        """Handshake: configure the sensor channel, truth, reset; wait for the emulator's answer,
+        asking again every 0.2 s (a frame of it may be lost on a faulty link) until open_timeout."""
         # Reset first: its period-0 sample is then the first one we hold, and the channel request
         # that follows answers in the same period.
         ch = self.sensor_channel
+        r = self._ai_cfg[ch][0]
         resetting = self._reset or self._case is not None or self._seed is not None
         self._opening = True
-        self._reset_seen = not resetting
-        self._status_after = False
-        if self._case is not None:
-            self._send_control(wire.OP_CASE, self._case)
-        if self._reset or self._seed is not None:
-            self._send_control(wire.OP_RESET, -1 if self._seed is None else self._seed)
-        self._send_control(wire.OP_AI_CONFIG, wire.ai_config_arg(ch, self._ai_cfg[ch][0]))
-        self._send_control(wire.OP_TRUTH, int(self._want_truth))
-        self._send_control(wire.OP_STATUS, 0)
-        r = self._ai_cfg[ch][0]
-        self._wait(lambda: self._reset_seen and self._status_after and self._held.get(ch, (None,))[0] == r,
-                   "answer to the opening handshake", self.open_timeout)
+        deadline = time.monotonic() + self.open_timeout
+        while True:
+            self._reset_seen = not resetting
+            self._status_after = False
+            if self._case is not None:
+                self._send_control(wire.OP_CASE, self._case)
+            if self._reset or self._seed is not None:
+                self._send_control(wire.OP_RESET, -1 if self._seed is None else self._seed)
+            self._send_control(wire.OP_AI_CONFIG, wire.ai_config_arg(ch, r))
+            self._send_control(wire.OP_TRUTH, int(self._want_truth))
+            self._send_control(wire.OP_STATUS, 0)
+            left = deadline - time.monotonic()
+            try:
+                self._wait(lambda: self._reset_seen and self._status_after and self._held.get(ch, (None,))[0] == r,
+                           "answer to the opening handshake", min(0.2, max(left, 1e-3)))
+                break
+            except DaqTimeoutError:
+                if time.monotonic() >= deadline:
+                    raise DaqTimeoutError(f"{self.link_name}: no answer to the opening handshake within "
+                                          f"{self.open_timeout * 1e3:.3g} ms (is `maglev hil serve` running "
+                                          "on this port?)") from None
         self._opening = False
+        self._tag = self._period if self._period > 0 else 0
         if self._timeout_given is None:
-            self.timeout = REALTIME_TIMEOUT if self.realtime else LOCKSTEP_TIMEOUT
+            self.timeout = REALTIME_WAIT if self.realtime else LOCKSTEP_TIMEOUT
+        if self.realtime and self.timeout > self.silence:
+            raise DaqValueError(f"{self.url}: timeout={self.timeout:g} s (one read's wait) exceeds the silence "
+                                f"budget silence={self.silence:g} s: give silence >= timeout")
 
     def _read_ai_code(self, channel: int, range_index: int, aref: int) -> int:
         held = self._held.get(channel)
         if held is None or held[0] != range_index:
             self._send_control(wire.OP_AI_CONFIG, wire.ai_config_arg(channel, range_index))
             self._wait(lambda: self._held.get(channel, (None,))[0] == range_index,
-                       f"sample of AI {channel} (range index {range_index})")
+                       f"sample of AI {channel} (range index {range_index})",
+                       max(self.timeout, self.silence) if self.realtime else None)
             held = self._held[channel]
         if self.realtime:
-            if channel in self._consumed:
-                p = self._period
-                self._wait(lambda: self._period > p, f"new sample of AI {channel}")
-                held = self._held.get(channel, held)
-            self._consumed.add(channel)
+            self._convert()
+            held = self._held.get(channel, held)
+        if self._fault is not None:
+            raise DaqFaultError(self._fault)
         return held[1]
+
+    def _fresh(self) -> bool:
+        if self._period != self._tag:
+            return False
+        m = self._truth_msg
+        return not self._want_truth or (m is not None and m.period == self._tag)
+
+    def _convert(self) -> None:
+        """One software-triggered conversion: ask, wait up to `timeout`, else count it late and go on
+        with the newest sample held; past the silence budget, fail naming it."""
+        tag = (self._tag + 1) & 0xFFFFFFFF
+        self._tag = tag
+        self._send_control(wire.OP_CONVERT, tag)
+        clock = time.monotonic
+        deadline = clock() + self.timeout
+        while True:
+            self._poll(deadline - clock())
+            if self._fresh():
+                break
+            now = clock()
+            if now >= deadline:
+                st = self.stats
+                st["late_samples"] += 1
+                if self._period == self._returned:
+                    st["held_uses"] += 1
+                silent = now - self._last_rx
+                if silent > self.silence:
+                    st["timeouts"] += 1
+                    raise DaqTimeoutError(f"{self.link_name}: no sample for {silent * 1e3:.0f} ms, past the "
+                                          f"silence budget of {self.silence * 1e3:.0f} ms (URL option silence=S; "
+                                          "emulator stopped, stalled or unreachable?)")
+                break
+        self._returned = self._period
 
     def _write_ao_code(self, channel: int, range_index: int, code: int) -> None:
         self._send_command(channel, code, range_index)
@@ -208,14 +327,16 @@ class LinkDAQ(DAQ):
             return None
         m = self._truth_msg
         if m is None or m.period != self._period:
+            if self.realtime and m is not None:
+                return Truth(m.t, m.h, m.h_dot, m.delta_true, m.u_applied, m.d)   # a late conversion's
             self._wait(lambda: self._truth_msg is not None and self._truth_msg.period == self._period,
                        f"truth of period {self._period}")
             m = self._truth_msg
         return Truth(m.t, m.h, m.h_dot, m.delta_true, m.u_applied, m.d)
 
     def _safe_state(self) -> None:
-        """0 V on every AO channel, coil first, without waiting for the answer: the link may be why
-        we are closing, and the emulator's watchdog covers a lost frame.
+        """0 V on every AO channel, coil first, then release the session, without waiting for the
+        answer: the link may be why we are closing, and the emulator's watchdog covers a lost frame.
 
         If the link had already failed (the emulator closed it: that error reached the caller), a
         failed 0 V write is counted (io_errors) but not raised again: there is no coil behind a closed
@@ -240,7 +361,9 @@ class LinkDAQ(DAQ):
         # port for the next one; a silent link is not an error here.
         p = self._period
         try:
-            self._wait(lambda: self._period > p, "answer to 0 V")
+            if not self.realtime:
+                self._wait(lambda: self._period > p, "answer to 0 V")
+            self._send_control(wire.OP_RELEASE, 0)
         except (DaqTimeoutError, DaqLinkError):
             pass
 
@@ -253,17 +376,24 @@ class HilSerialDAQ(LinkDAQ):
     adapter, socket://host:port, ..."""
 
     scheme = "hil-serial"
+    url_options = {**LINK_OPTIONS, "baudrate": int}
 
-    def __init__(self, target: str, *, timeout: float | None = None, open_timeout: float = 2.0, truth: bool = True,
-                 reset: bool = True, seed: int | None = None, case: int | None = None, **common):
+    def __init__(self, target: str, *, timeout: float | None = None, open_timeout: float = 2.0,
+                 silence: float | None = None, truth: bool = True, reset: bool = True, seed: int | None = None,
+                 case: int | None = None, baudrate: int = 1_000_000, **common):
         import serial
 
         if not target:
             raise DaqValueError("hil-serial: needs a port, e.g. hil-serial:/dev/pts/5 (the emulator prints it)")
         self.link_name = f"hil-serial:{target}"
+        if not (isinstance(baudrate, int) and baudrate > 0):
+            raise DaqValueError(f"{self.link_name}: baudrate must be a positive integer, got {baudrate!r}")
         try:
-            self._ser = serial.serial_for_url(target, baudrate=1_000_000, timeout=0, write_timeout=1.0)
+            self._ser = serial.serial_for_url(target, baudrate=baudrate, timeout=0, write_timeout=1.0)
         except (serial.SerialException, ValueError) as exc:
+            if getattr(exc, "errno", None) == errno.EBUSY:
+                raise DaqBusyError(f"{self.link_name}: the rig is in use: another controller has this port "
+                                   "open") from exc
             raise DaqLinkError(f"{self.link_name}: cannot open the port: {exc}") from exc
         self._serial = serial
         try:
@@ -271,11 +401,13 @@ class HilSerialDAQ(LinkDAQ):
         except Exception:  # URL handlers without a descriptor are read through pyserial
             self._fd = None
         try:
+            if self._fd is not None:
+                lock_exclusive(self._fd, self.link_name)
             self._ser.reset_input_buffer()
             self._dec = wire.FrameDecoder(wire.TO_CONTROLLER)
             super().__init__(PCI1711, **common)
-            self._setup(timeout=timeout, open_timeout=open_timeout, truth=truth, reset=reset, seed=seed,
-                        case=case, decoder_stats=self._dec.stats)
+            self._setup(timeout=timeout, open_timeout=open_timeout, silence=silence, truth=truth, reset=reset,
+                        seed=seed, case=case, decoder_stats=self._dec.stats)
             self._dec.stats = self.stats
             self._seq = 0
             self._start()
@@ -339,4 +471,6 @@ class HilSerialDAQ(LinkDAQ):
             on(msg)
 
     def _close_link(self) -> None:
+        if self._fd is not None:
+            release_exclusive(self._fd)
         self._ser.close()

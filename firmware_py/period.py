@@ -16,6 +16,17 @@ LOG_COLUMNS = ("t", "h_true", "h_meas", "h_ref", "u", "u_d", "Delta_hat", "Delta
 LOG_UNITS = ("s", "m", "m", "m", "V", "V^2", "m/s^2", "m/s^2", "m/s^3", "m/s")
 NCOL = len(LOG_COLUMNS)
 _NAN = float("nan")
+# A reading unchanged this long while the coil works is a dead sensor. 0.25 s is 250 periods at 1 kHz:
+# with the default rig's noise (about 0.8 of a code, rms) a live reading repeats over that many
+# periods with a probability below 1e-90, and a frozen one is caught before the ball has fallen
+# far (see SensorStuck).
+STUCK_S = 0.25
+
+
+def stuck_periods(dt):
+    """The stuck-sensor window of ControlPeriod, in periods of dt."""
+    n = int(STUCK_S / dt + 0.999999)
+    return n if n > 2 else 2
 
 
 class LogRing:
@@ -58,8 +69,18 @@ class LogRing:
 
 
 class ControlPeriod:
+    """One period: see the module docstring.
+
+    Two safety checks end a run with the coil at 0 V: SafetyTrip when the measured h leaves
+    ``h_window``, and SensorStuck when the sensor's reading has been bit-identical for
+    ``stuck_periods`` periods while the commanded voltage moved by at least ``stuck_du`` V over them
+    (a frozen or disconnected sensor: the loop is open though the numbers look calm). A live sensor's
+    noise changes the 12-bit code within a few periods, and a quiet one still changes it as the
+    reference moves, so only a dead input stays identical while the coil is working.
+    """
+
     def __init__(self, daq, controller, reference, differentiator, calibration, ai_channel, ao_channel,
-                 log=None, truth=True, h_window=None):
+                 log=None, truth=True, h_window=None, stuck_periods=None, stuck_du=0.1):
         self.daq = daq
         self.read = daq.read_ai
         self.write = daq.write_ao
@@ -72,8 +93,14 @@ class ControlPeriod:
         self.ao = ao_channel
         self.log = log
         self.h_lo, self.h_hi = h_window if h_window is not None else (-1e300, 1e300)
+        self.stuck_n = stuck_periods if stuck_periods is not None else 1 << 62
+        self.stuck_du = stuck_du
         self.u = 0.0
         self.h = 0.0
+        self._volts = _NAN     # last reading, and the run of identical ones with the u range over it
+        self._same = 0
+        self._ulo = 0.0
+        self._uhi = 0.0
 
     def step(self, t):
         """Run one period at time ``t`` (s); returns the voltage written."""
@@ -83,6 +110,22 @@ class ControlPeriod:
             self.write(self.ao, 0.0)
             raise SafetyTrip("measured h = %.6g m outside the safety window [%.6g, %.6g] m at t = %.6f s; coil set to 0 V"
                              % (h, self.h_lo, self.h_hi, t))
+        if volts == self._volts:
+            self._same += 1
+            u = self.u
+            if u < self._ulo:
+                self._ulo = u
+            if u > self._uhi:
+                self._uhi = u
+            if self._same >= self.stuck_n and self._uhi - self._ulo >= self.stuck_du:
+                self.write(self.ao, 0.0)
+                raise SensorStuck("the sensor on AI %d read %.6g V unchanged for %d periods while the coil "
+                                  "command moved %.3g V (frozen or disconnected?) at t = %.6f s; coil set to 0 V"
+                                  % (self.ai, volts, self._same, self._uhi - self._ulo, t))
+        else:
+            self._volts = volts
+            self._same = 0
+            self._ulo = self._uhi = self.u
         # The truth of this sample instant, read before the write (which, in lockstep, advances the plant).
         if self.truth_of is not None and self.log is not None:
             tr = self.truth_of()
@@ -116,3 +159,7 @@ class ControlPeriod:
 
 class SafetyTrip(RuntimeError):
     """The measured position left the rig's safety window; the coil has been set to 0 V."""
+
+
+class SensorStuck(SafetyTrip):
+    """The sensor's reading stayed identical while the coil command moved; the coil is at 0 V."""

@@ -3,8 +3,10 @@
 Messages (same set on serial and CAN; ints travel exactly, floats as IEEE float64):
 
     Command  controller -> emulator  one AO write: channel, 12-bit code, range index
-    Control  controller -> emulator  reset [seed], select case, start, stop, AI channel set, truth on/off
-    Sample   emulator -> controller  period index k (t = k*dt) and the 12-bit AI codes of the channels
+    Control  controller -> emulator  reset [seed], select case, start, stop, AI channel set, truth on/off,
+                                     convert now (realtime), release the session
+    Sample   emulator -> controller  lockstep: period index k (t = k*dt); realtime: the tag of the
+                                     conversion it answers; then the 12-bit AI codes of the channels
                                      the controller asked for, each with its range index
     Truth    emulator -> controller  t, h, h_dot, delta_true, u_applied, d of the same period (for the
                                      experiment's logger only: beside the data path)
@@ -41,7 +43,9 @@ OP_STOP = 4         # arg unused: coil to 0 V, commands ignored until START
 OP_AI_CONFIG = 5    # arg: channel | range_index << 8 | enable << 16; the emulator answers with a Sample
 OP_TRUTH = 6        # arg: 1 = send Truth after each Sample (the default), 0 = do not
 OP_STATUS = 7       # arg unused: the emulator answers with a Status
-CONTROL_OPS = (OP_RESET, OP_CASE, OP_START, OP_STOP, OP_AI_CONFIG, OP_TRUTH, OP_STATUS)
+OP_CONVERT = 8      # arg: tag 0..2**32-1; realtime: convert now, answered by a Sample (+ Truth) stamped with the tag
+OP_RELEASE = 9      # arg unused: the controller ends its session (coil 0 V, watchdog disarmed)
+CONTROL_OPS = (OP_RESET, OP_CASE, OP_START, OP_STOP, OP_AI_CONFIG, OP_TRUTH, OP_STATUS, OP_CONVERT, OP_RELEASE)
 
 # Status.flags bits.
 FLAG_WATCHDOG = 1   # no valid command for the watchdog time: coil forced to 0 V
@@ -49,6 +53,7 @@ FLAG_FROZEN = 2     # fault injection froze the sensor
 FLAG_RUNNING = 4    # commands are being applied (START, not STOP)
 FLAG_REALTIME = 8   # the plant runs on the wall clock (else lockstep)
 FLAG_PEER_ERRORS = 16  # the emulator has received bad frames
+FLAG_BUSY = 32      # this Status answers a reset, case or truth request refused: another session is live
 
 # PCI-1711 limits the decoders enforce (a code or channel outside them is a bad frame).
 AI_CHANNELS = 16
@@ -137,6 +142,8 @@ def check(msg) -> str | None:
             return f"bad case {msg.arg}"
         elif msg.op == OP_RESET and msg.arg < -1:
             return f"bad seed {msg.arg}"
+        elif msg.op == OP_CONVERT and not 0 <= msg.arg <= 0xFFFFFFFF:
+            return f"bad conversion tag {msg.arg}"
         elif msg.op == OP_TRUTH and msg.arg not in (0, 1):
             return f"bad truth switch {msg.arg}"
         return None

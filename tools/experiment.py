@@ -17,19 +17,19 @@ from pathlib import Path
 import numpy as np
 
 import drivers
-from firmware_py import bounds, control
+from firmware_py import control
 from firmware_py.differentiator import FilteredDifference
 from firmware_py.params import GAIN_CLASSES, TABLE2, MaglevModel, make_maglev_controller
-from firmware_py.period import LOG_COLUMNS, LOG_UNITS, ControlPeriod, LogRing
+from firmware_py.period import LOG_COLUMNS, LOG_UNITS, ControlPeriod, LogRing, stuck_periods
 from firmware_py.reference import Reference
 from tools.cli import UsageError
+from tools.metrics import SETTLE_S, compute_metrics, onset, windows
 from tools.rigfile import load_rig
 
 ALL = control.LAWS
 DIFF_CUTOFF_HZ = 40.0          # the differentiator chosen by measurement (firmware_py/differentiator.py)
 PAPER_DURATION = 40.0
 STAGE_SWITCH = 20.0            # the rig's disturbance switch (hil.maglev.disturbance)
-CONV_TOL = 5e-4                # |e| < 0.5 mm
 
 
 def add_arguments(p):
@@ -85,13 +85,17 @@ def run_controller(law, *, case=1, daq="sim://maglev", duration=PAPER_DURATION, 
     kwargs = {k: v for k, v in wanted.items() if k in accepted}
     kwargs.update(daq_kwargs or {})
     with drivers.open_daq(daq, **kwargs) as dev:
+        if getattr(dev, "realtime", False):
+            raise UsageError(f"{daq}: this emulator runs in realtime mode; an experiment steps the plant in "
+                             "lockstep (serve it with --mode lockstep), or run this controller in real time "
+                             "with `maglev run --daq URL`")
         if truth and dev.truth() is None:
             raise UsageError(f"{daq}: this DAQ has no truth channel (a real card); experiments need an "
                              "emulated rig. Use `maglev run` on real hardware")
         diff = differentiator if differentiator is not None else FilteredDifference(dt, DIFF_CUTOFF_HZ)
         period = ControlPeriod(dev, ctrl, Reference(case), diff,
                                rig.calibration, dev.sensor_channel, dev.coil_channel, log=log, truth=truth,
-                               h_window=(rig.safety.h_min_m, rig.safety.h_max_m))
+                               h_window=(rig.safety.h_min_m, rig.safety.h_max_m), stuck_periods=stuck_periods(dt))
         step = period.step
         try:
             for k in range(n):
@@ -112,51 +116,6 @@ class RunAborted(RuntimeError):
     def __init__(self, law, t, log, cause):
         super().__init__(f"{law} stopped at t = {t:.3f} s: {type(cause).__name__}: {cause}")
         self.law, self.t, self.log, self.cause = law, t, log, cause
-
-
-def windows(duration):
-    """Stage windows [2, 20) and [22, 40] s, scaled when the run is shorter than the paper's 40 s."""
-    f = min(1.0, duration / PAPER_DURATION)
-    return {"stage1": (2.0 * f, 20.0 * f), "stage2": (22.0 * f, 40.0 * f), "settle": 2.0 * f, "observer": 1.0 * f}
-
-
-def compute_metrics(law, log, duration, u_max=4.5, gains=None):
-    t = log[:, 0]
-    e = log[:, 1] - log[:, 3]
-    u = log[:, 4]
-    w = windows(duration)
-    out = {}
-    bad = np.nonzero(~(np.abs(e) < CONV_TOL))[0]
-    if bad.size == 0:
-        out["convergence_time_s"] = 0.0
-    elif bad[-1] == len(e) - 1:
-        out["convergence_time_s"] = None
-    else:
-        out["convergence_time_s"] = float(t[bad[-1] + 1])
-    rms, mx = {}, {}
-    for stage in ("stage1", "stage2"):
-        lo, hi = w[stage]
-        m = (t >= lo) & ((t < hi) if stage == "stage1" else (t <= hi))
-        rms[stage] = float(np.sqrt(np.mean(e[m] ** 2))) if m.any() else None
-        mx[stage] = float(np.max(np.abs(e[m]))) if m.any() else None
-    out["rms_error_m"] = rms
-    out["max_error_m"] = mx
-    m = t >= w["settle"]
-    end = t[-1] + (t[1] - t[0] if len(t) > 1 else 0.0)    # = duration for a complete log
-    span = end - w["settle"]
-    out["chattering_v_per_s"] = float(np.sum(np.abs(np.diff(u[m]))) / span) if m.sum() > 1 and span > 0 else None
-    m1 = t >= w["observer"]
-    out["saturation_fraction"] = float(np.mean((u[m1] <= 0.0) | (u[m1] >= u_max))) if m1.any() else None
-    if law == control.PROPOSED:
-        d = log[m1, 6] - log[m1, 7]
-        out["observer_rms"] = float(np.sqrt(np.mean(d ** 2))) if m1.any() else None
-        b = bounds.total_bound(float(log[0, 2] - log[0, 3]), gains or TABLE2[law])
-        out["settling_bound_s"] = b.seconds
-        out["settling_bound_note"] = b.note or None
-    else:
-        out["observer_rms"] = None
-        out["settling_bound_s"] = None
-    return out
 
 
 def write_csv(path, log):
@@ -185,15 +144,19 @@ def run_experiment(case=1, controllers=ALL, daq="sim://maglev", duration=PAPER_D
             aborted = exc
             logs[law] = exc.log
         if len(logs[law]):
-            ctrl_metrics[law] = compute_metrics(law, logs[law], duration, rig.safety.u_max_v, gains[law])
+            ctrl_metrics[law] = compute_metrics(law, logs[law], case, dt, rig.safety.u_max_v, gains[law])
         if aborted is not None:
             break
         if not quiet:
             print(f"  {law}: {duration:g} s simulated in {time.perf_counter() - t0:.2f} s", flush=True)
-    metrics = metrics_document(case, dt, duration, daq, ctrl_metrics, seed=seed, observer_form=observer_form or "proof")
+    metrics = metrics_document(case, dt, duration, daq, ctrl_metrics, seed=seed,
+                               observer_form=observer_form or "proof",
+                               provenance=provenance(rig, {law: gains[law] for law in controllers}, seed))
     if aborted is not None:
         metrics["aborted"] = {"controller": aborted.law, "at_s": aborted.t, "reason": str(aborted.cause),
                               "error": type(aborted.cause).__name__}
+        metrics["events"].append({"t_s": aborted.t, "event": "abort", "controller": aborted.law,
+                                  "detail": str(aborted.cause)})
     if out is not None:
         write_outputs(out, logs, metrics, case, figures=figures and aborted is None)
     if aborted is not None:
@@ -204,14 +167,44 @@ def run_experiment(case=1, controllers=ALL, daq="sim://maglev", duration=PAPER_D
     return metrics
 
 
-def metrics_document(case, dt, duration, daq, controllers, **extra):
-    """The metrics.json object of DESIGN.md section 4 (``extra`` keys go beside the required ones)."""
-    w = windows(duration)
-    doc = {"case": case, "dt_s": dt, "duration_s": duration, "daq": daq}
+def metrics_document(case, dt, duration, daq, controllers, events=(), **extra):
+    """The metrics.json object (``extra`` keys go beside the required ones): the stage windows follow
+    the case's disturbance onset; ``events`` are faults, trips and aborts, each with its time."""
+    doc = {"case": case, "dt_s": dt, "duration_s": duration, "daq": daq,
+           "disturbance_onset_s": onset(case), "windows_s": windows(case, duration)}
     doc.update(extra)
-    doc["windows_s"] = {"stage1": list(w["stage1"]), "stage2": list(w["stage2"])}
     doc["controllers"] = controllers
+    doc["events"] = list(events)
     return doc
+
+
+def provenance(rig, gains, seed, estimators=None):
+    """What reproduces a run: resolved gains and rig, estimator, seed, versions, commit, command line."""
+    import dataclasses
+    import platform
+    import sys
+    from importlib import metadata
+
+    try:
+        version = metadata.version("maglev-ftdo")
+    except metadata.PackageNotFoundError:
+        version = None
+    return {"gains": {law: dataclasses.asdict(g) for law, g in gains.items()},
+            "rig": dataclasses.asdict(rig), "estimators": estimators, "seed": seed,
+            "version": version, "commit": _git_commit(), "command": sys.argv,
+            "python": platform.python_version(), "numpy": np.__version__}
+
+
+def _git_commit():
+    """HEAD of the checkout the package runs from, or None (an installed wheel, no git)."""
+    import subprocess
+
+    try:
+        r = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent, capture_output=True,
+                           text=True, timeout=5)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return r.stdout.strip() or None if r.returncode == 0 else None
 
 
 def write_outputs(out, logs, metrics, case, figures=True):
@@ -223,6 +216,15 @@ def write_outputs(out, logs, metrics, case, figures=True):
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     if figures and any(len(log) > 1 for log in logs.values()):
         plot_experiment(out, logs, case)
+
+
+def stage2_note(metrics):
+    """One line when the run ended before stage 2 (its metrics are then null), else None."""
+    if metrics["windows_s"]["stage2"] is not None:
+        return None
+    td = metrics["disturbance_onset_s"]
+    when = "the case has no disturbance" if td is None else f"stage 2 starts at {td + SETTLE_S:g} s"
+    return f"no stage 2: {when} and this run lasted {metrics['duration_s']:g} s; its stage-2 metrics are null"
 
 
 def format_table(metrics):
@@ -335,5 +337,8 @@ def main(args):
                              dt=args.dt, seed=args.seed, out=args.out, rig=rig, figures=not args.no_figures,
                              gains=gains, observer_form=args.observer_form, quiet=False)
     print(format_table(metrics))
+    note = stage2_note(metrics)
+    if note:
+        print(note)
     print(f"wrote {Path(args.out) / 'metrics.json'}, logs and figures in {time.perf_counter() - t0:.1f} s")
     return 0

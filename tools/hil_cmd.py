@@ -7,7 +7,8 @@
 
 The first stdout line is the JSON object naming the URL to open; events (resets, watchdog, coil 0 V,
 peer gone, exit counters) follow on stderr as JSON lines. Exit status 0 after SIGINT/SIGTERM or when
-the peer has gone.
+the peer has gone; 1 if some of its event lines could not be written (a full disk: it kept serving
+and counted them, ``events_lost`` in its exit event).
 
 bench_link(duration_s) measures the command -> sample round trip of both links against spawned
 lockstep emulators, and a raw pty echo round trip in the same run (``maglev bench`` calls it).
@@ -39,12 +40,17 @@ def add_arguments(parser) -> None:
     p.add_argument("--seed", type=int, default=0, help="sensor noise seed (faults use their own stream of it)")
     p.add_argument("--dt", type=float, default=1e-3, help="control period, s (default 0.001)")
     p.add_argument("--watchdog-periods", type=int, default=100, metavar="N",
-                   help="coil to 0 V after N periods without a valid command (default 100)")
+                   help="coil to 0 V after N control periods (of --dt) of wall time without a valid command on "
+                        "the coil channel (default 100)")
     p.add_argument("--fault", metavar="SPEC", help="e.g. drop=0.1,delay_ms=2,corrupt=0.01,freeze=5.0")
     p.add_argument("--port", metavar="P",
                    help="serial: a pyserial port or URL instead of a new pty; can: <python-can interface>:<channel>")
-    p.add_argument("--stream-every", type=int, default=1, metavar="K",
-                   help="realtime: send a sample every K plant periods (default 1)")
+    p.add_argument("--plant-dt", type=float, default=1e-4, metavar="S",
+                   help="realtime: the plant's integration step on the wall clock, s; a conversion sees the "
+                        "plant at most this old (default 0.0001)")
+    p.add_argument("--baudrate", type=int, default=1_000_000, help="serial --port: its baud rate (default 1000000)")
+    p.add_argument("--no-rt", action="store_true",
+                   help="realtime: skip the best-effort SCHED_FIFO (priority 70) and mlockall of the emulator")
     p.add_argument("--linger", type=float, default=2.0, metavar="S",
                    help="after the peer closes the port, wait this long for a new one before exiting (default 2)")
 
@@ -64,15 +70,21 @@ def _make_rig_factory(args):
         raise UsageError(f"--rig {args.rig}: [sensor] ai_bits = {sensor.ai_bits}, but the HIL links carry "
                          "12-bit codes (PCI-1711)")
 
+    # Realtime integrates on a finer step: a conversion then sees the plant at most plant_dt old.
+    dt = args.plant_dt if args.mode == "realtime" else args.dt
+
     def make_rig(case: int):
-        return MaglevRig(plant=plant, sensor=sensor, case=case, seed=args.seed, dt=args.dt,
+        return MaglevRig(plant=plant, sensor=sensor, case=case, seed=args.seed, dt=dt,
                          ai_channel=ai_channel, ao_channel=ao_channel)
 
     return make_rig
 
 
 def main(args) -> int:
+    from firmware_py.executive import realtime_setup
     from hil import emulator
+    from hil.faults import Faults, parse_fault_spec
+    from hil.links import open_link
 
     if args.hil_command != "serve":
         raise UsageError(f"unknown hil action {args.hil_command!r}")
@@ -82,12 +94,14 @@ def main(args) -> int:
         raise UsageError(f"--seed {args.seed}: must be >= 0")
     if args.watchdog_periods < 1:
         raise UsageError(f"--watchdog-periods {args.watchdog_periods}: must be >= 1")
-    if args.stream_every < 1:
-        raise UsageError(f"--stream-every {args.stream_every}: must be >= 1")
+    if not (1e-6 <= args.plant_dt <= args.dt):
+        raise UsageError(f"--plant-dt {args.plant_dt}: must be in [1e-6, --dt] s")
+    if args.baudrate < 1:
+        raise UsageError(f"--baudrate {args.baudrate}: must be a positive integer")
     if not args.linger >= 0.0:
         raise UsageError(f"--linger {args.linger}: must be >= 0")
     try:
-        spec = emulator.parse_fault_spec(args.fault)
+        spec = parse_fault_spec(args.fault)
     except ValueError as exc:
         raise UsageError(str(exc)) from exc
     make_rig = _make_rig_factory(args)
@@ -95,21 +109,25 @@ def main(args) -> int:
         make_rig(args.case)
     except ValueError as exc:
         raise UsageError(f"rig: {exc}") from exc
-    faults = emulator.Faults(spec, seed=args.seed)
+    faults = Faults(spec, seed=args.seed)
     wake = emulator.install_signal_wakeup()
     try:
-        link = emulator.open_link(args.link, args.port, faults)
+        link = open_link(args.link, args.port, faults, baudrate=args.baudrate)
     except ValueError as exc:
         raise UsageError(str(exc)) from exc
+    emu = None
     try:
+        if args.mode == "realtime" and not args.no_rt:
+            # Not pinned: a controller spinning on its own pinned CPU must not starve its emulator.
+            realtime_setup(priority=70, cpu=None)
         emu = emulator.Emulator(make_rig, link, case=args.case, mode=args.mode,
-                                watchdog_periods=args.watchdog_periods, faults=faults,
-                                stream_every=args.stream_every, linger_s=args.linger, log=sys.stderr)
+                                watchdog_s=args.watchdog_periods * args.dt, faults=faults,
+                                linger_s=args.linger, log=sys.stderr)
         print(json.dumps({"daq": link.url}), flush=True)
         emu.run(wake_fd=wake)
     finally:
         link.close()
-    return 0
+    return 1 if emu is not None and emu.counts["events_lost"] else 0
 
 
 # ------------------------------------------------------------------------------------------ bench

@@ -32,6 +32,7 @@ from pathlib import Path
 from firmware_py import control
 from firmware_py.executive import SPIN
 from tools.cli import UsageError
+from tools.metrics import SETTLE_S, onset, windows
 from tools.run import Session, add_loop_arguments, check_loop_args
 from tools.rigfile import load_rig
 
@@ -84,7 +85,7 @@ def machine_load(before, after, own_cpu_s, wall_s):
 
 
 def measure(url, rate=1000.0, duration=10.0, wait=SPIN, overrun="skip", margin=200e-6, rig=None, seed=0,
-            rt=True, priority=80, cpu=-1, sync_guard=150e-6):
+            rt=True, priority=80, cpu=-1):
     """Run the proposed controller's loop in real time (url None: an empty loop, the baseline);
     returns (jitter dict, session)."""
     if url is None:
@@ -93,10 +94,7 @@ def measure(url, rate=1000.0, duration=10.0, wait=SPIN, overrun="skip", margin=2
         s = Session(url, law=control.PROPOSED, case=1, rate=rate, wait=wait, overrun=overrun, margin=margin,
                     rig=rig, seed=seed, duration=duration, keep_log=False)
     before = _proc_stat()
-    if url is None:
-        s.run(rt=rt, priority=priority, cpu=cpu)
-    else:
-        s.run(rt=rt, priority=priority, cpu=cpu, sync_guard=sync_guard)
+    s.run(rt=rt, priority=priority, cpu=cpu)
     t = s.timing()
     load = machine_load(before, _proc_stat(), t["cpu_s"], t["wall_s"])
 
@@ -110,7 +108,8 @@ def measure(url, rate=1000.0, duration=10.0, wait=SPIN, overrun="skip", margin=2
         "deadline_misses": t["deadline_misses"], "skipped": t["skipped"], "max_lateness_us": t["max_lateness_us"],
         "rt_setup": t["rt_setup"], "wait": t["wait"], "spin_margin_us": t["spin_margin_us"],
         "overrun": t["overrun"], "cpu_fraction": t["cpu_fraction"], "daq": url, "duration_s": duration,
-        "phase_lock": t["phase_lock"], "histogram_bin_us": t["histogram_bin_us"], "interrupted": t["interrupted"], "machine_load": load,
+        "histogram_bin_us": t["histogram_bin_us"], "interrupted": t["interrupted"], "machine_load": load,
+        "link": t.get("link", {}), "events": t.get("events", []),
     }
     return out, s
 
@@ -144,7 +143,7 @@ class _Baseline:
     def timing(self):
         d = self.exe.stats.as_dict()
         d.update(rate_hz=1.0 / self.dt, wait=self.exe.wait, overrun=self.exe.overrun,
-                 spin_margin_us=self.exe.margin * 1e6, rt_setup=self.rt_setup, phase_lock=None,
+                 spin_margin_us=self.exe.margin * 1e6, rt_setup=self.rt_setup,
                  interrupted=self.interrupted)
         return d
 
@@ -278,6 +277,11 @@ def main(args):
         duration = 40.0 if args.duration is None else args.duration
         if not (math.isfinite(duration) and duration > 0):
             raise UsageError(f"--duration {args.duration}: must be a positive number of seconds")
+        stage2 = windows(args.case, duration)["stage2"]
+        if stage2 is None:
+            raise UsageError(f"--duration {duration:g}: a sweep scores stage 2, which starts "
+                             f"{SETTLE_S:g} s after the disturbance onset at {onset(args.case):g} s; give a longer "
+                             "--duration (default 40)")
         if not (math.isfinite(args.dt) and args.dt > 0):
             raise UsageError(f"--dt {args.dt}: must be a positive number of seconds")
         if max(spreads) * 1e-6 >= args.dt and args.jitter != "delay":
@@ -316,7 +320,7 @@ def main(args):
           flush=True)
     result, s = measure(None if args.baseline else args.daq, rate=args.rate, duration=duration, wait=args.wait, overrun=args.overrun,
                         margin=args.spin_margin_us * 1e-6, rig=rig, seed=args.seed, rt=not args.no_rt,
-                        priority=args.priority, cpu=args.cpu, sync_guard=args.sync_guard_us * 1e-6)
+                        priority=args.priority, cpu=args.cpu)
     out.mkdir(parents=True, exist_ok=True)
     (out / "jitter.json").write_text(json.dumps(result, indent=2) + "\n")
     plot_histograms(out / "jitter_hist.png", s,

@@ -35,13 +35,15 @@ import drivers
 from firmware_py import control
 from firmware_py.differentiator import FilteredDifference
 from firmware_py.executive import CATCHUP, SKIP, SLEEP, SPIN, Executive, TimingStats, realtime_setup
-from firmware_py.params import MaglevModel, make_maglev_controller
-from firmware_py.period import NCOL, ControlPeriod, LogRing, SafetyTrip
+from firmware_py.params import TABLE2, MaglevModel, make_maglev_controller
+from firmware_py.period import NCOL, ControlPeriod, LogRing, SafetyTrip, stuck_periods
 from firmware_py.reference import Reference
 from tools.cli import UsageError
+from tools.metrics import compute_metrics
 from tools.rigfile import load_rig
 
 DRAIN_EVERY = 100          # slots between two log drains in the slack (about 50 us of work)
+
 RING_SECONDS = 10.0        # log ring capacity when the run has no fixed duration
 
 
@@ -56,9 +58,6 @@ def add_loop_arguments(p, wait_default):
                    help="spin: how long before the deadline the sleep ends (default 200)")
     p.add_argument("--overrun", choices=(SKIP, CATCHUP), default=SKIP,
                    help="skip (default): drop slots already a period late, keep the grid; catchup: run them back to back")
-    p.add_argument("--sync-guard-us", type=float, default=150.0, metavar="US",
-                   help="against a realtime emulator (its samples stream on its own clock): start each period "
-                        "this long after a sample arrives (default 150)")
     p.add_argument("--rig", help="rig TOML file or bundled rig name (tools/rigs/)")
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed of an emulated rig (sim://; default 0)")
     p.add_argument("--priority", type=int, default=80, help="SCHED_FIFO priority to ask for (default 80)")
@@ -81,8 +80,6 @@ def check_loop_args(args):
         raise UsageError("--daq URL is required")
     if not (math.isfinite(args.rate) and 0.0 < args.rate <= 100e3):
         raise UsageError(f"--rate {args.rate}: must be a rate in Hz, 0 < rate <= 100000")
-    if not (math.isfinite(args.sync_guard_us) and 0.0 <= args.sync_guard_us * 1e-6 < 1.0 / args.rate):
-        raise UsageError(f"--sync-guard-us {args.sync_guard_us}: must be >= 0 and below the period")
     margin = args.spin_margin_us * 1e-6
     if not (math.isfinite(margin) and 0.0 <= margin < 1.0 / args.rate):
         raise UsageError(f"--spin-margin-us {args.spin_margin_us}: must be >= 0 and below the period "
@@ -97,6 +94,7 @@ class Session:
     def __init__(self, daq_url, law=control.PROPOSED, case=1, rate=1000.0, wait=SLEEP, overrun=SKIP,
                  margin=200e-6, rig=None, seed=0, duration=None, gains=None, keep_log=True, progress=None):
         self.url = daq_url
+        self.seed = seed
         self.law = law
         self.case = case
         self.dt = 1.0 / rate
@@ -123,7 +121,8 @@ class Session:
             self.period = ControlPeriod(self.daq, self.ctrl, Reference(case), FilteredDifference(self.dt, 40.0),
                                         self.rig.calibration, rm.ai_channel, rm.ao_channel, log=self.log,
                                         truth=self.has_truth,
-                                        h_window=(self.rig.safety.h_min_m, self.rig.safety.h_max_m))
+                                        h_window=(self.rig.safety.h_min_m, self.rig.safety.h_max_m),
+                                        stuck_periods=stuck_periods(self.dt))
             slack = self._slack if (keep_log or progress is not None) else None
             self.exe = Executive(self.period, self.dt, wait=wait, overrun=overrun, margin=margin,
                                  stats=TimingStats(self.dt), slack=slack, slack_guard=300e-6)
@@ -131,7 +130,6 @@ class Session:
             self.daq.close()
             raise
         self.rt_setup = {}
-        self.sync = None
         self.error = None
         self.interrupted = False
 
@@ -144,23 +142,7 @@ class Session:
         if self.progress is not None:
             self.progress.maybe(k, self)
 
-    def phase_lock(self, guard):
-        """Against a DAQ whose samples stream on their own clock (``daq.realtime``, e.g. ``hil serve
-        --mode realtime``), a read waits for the next sample; on a free-running grid that wait is
-        the phase between the two clocks and can fill the period. So wait for a few samples and put
-        the grid ``guard`` seconds after their arrival: each read then finds its sample waiting.
-        Returns the grid's t0 (clock() value), or None for a DAQ that samples on demand."""
-        if not getattr(self.daq, "realtime", False):
-            return None
-        clock = self.exe.clock
-        ai = self.rig.daq.ai_channel
-        for _ in range(3):
-            self.daq.read_ai(ai)
-        arrival = clock()
-        self.sync = {"arrival_guard_us": guard * 1e6}
-        return arrival + self.dt * math.ceil((clock() - arrival + 2 * self.dt) / self.dt) + guard
-
-    def run(self, rt=True, priority=80, cpu=-1, sync_guard=150e-6):
+    def run(self, rt=True, priority=80, cpu=-1):
         """Run the loop; Ctrl-C/SIGTERM stop it cleanly. The coil is at 0 V and the DAQ closed after."""
         if rt:
             self.rt_setup = realtime_setup(priority=priority, cpu=cpu)
@@ -178,7 +160,7 @@ class Session:
             except ValueError:  # not the main thread: Ctrl-C arrives as KeyboardInterrupt
                 pass
         try:
-            self.exe.run(self.n, t0=self.phase_lock(sync_guard))
+            self.exe.run(self.n)
         except (SafetyTrip, drivers.DaqError, ValueError, OSError, RuntimeError) as exc:
             self.error = exc
         except KeyboardInterrupt:
@@ -200,6 +182,23 @@ class Session:
                 self.progress.done(self)
         return self
 
+    def link_counts(self):
+        """What a link DAQ counted of lateness and faults (empty for sim:// and comedi:)."""
+        st = self.daq.stats
+        keys = ("late_samples", "held_uses", "timeouts", "stale_samples", "watchdog_flags", "crc_errors",
+                "seq_gaps", "link_errors")
+        return {k: st[k] for k in keys if k in st}
+
+    def events(self):
+        """The rig's reported faults and this run's abort, each with its time on the run's grid (s)."""
+        t0 = self.exe.t0 if self.exe.t0 is not None else 0.0
+        out = [{"t_s": e["at"] - t0, "event": e["event"], "detail": e["detail"]}
+               for e in getattr(self.daq, "events", ())]
+        if self.error is not None:
+            rows = self.log.written
+            out.append({"t_s": rows * self.dt, "event": "abort", "detail": str(self.error)})
+        return out
+
     def log_array(self):
         a = np.frombuffer(self.store, dtype=np.float64).reshape(-1, NCOL).copy()
         return a
@@ -208,7 +207,8 @@ class Session:
         d = self.exe.stats.as_dict()
         d.update(rate_hz=1.0 / self.dt, wait=self.exe.wait, overrun=self.exe.overrun,
                  spin_margin_us=self.exe.margin * 1e6, daq=self.url, controller=self.law,
-                 rt_setup=self.rt_setup, phase_lock=self.sync, log_rows_lost=self.log.lost, interrupted=self.interrupted)
+                 rt_setup=self.rt_setup, log_rows_lost=self.log.lost, interrupted=self.interrupted,
+                 link=self.link_counts(), events=self.events())
         return d
 
 
@@ -266,10 +266,12 @@ def write_run_outputs(out, session, case, figures=True, gains=None):
         scored = log.copy()
         scored[:, 1] = scored[:, 2]
     duration = float(log[-1, 0]) + session.dt   # the grid's span: skipped slots are time too
-    controllers = {law: experiment.compute_metrics(law, scored, duration, session.rig.safety.u_max_v,
-                                                   (gains or {}).get(law))}
+    law_gains = (gains or TABLE2)[law]
+    controllers = {law: compute_metrics(law, scored, case, session.dt, session.rig.safety.u_max_v, law_gains)}
     metrics = experiment.metrics_document(case, session.dt, duration, session.url, controllers, realtime=True,
-                                          error_source="truth" if session.has_truth else "measured")
+                                          error_source="truth" if session.has_truth else "measured",
+                                          events=timing["events"],
+                                          provenance=experiment.provenance(session.rig, {law: law_gains}, session.seed))
     experiment.write_outputs(out, {law: scored}, metrics, case, figures=figures)
     return metrics
 
@@ -285,8 +287,12 @@ def main(args):
     until = f"for {args.duration:g} s" if args.duration else "until Ctrl-C"
     print(f"maglev run: {args.controller} on {args.daq} at {args.rate:g} Hz ({args.wait}, {args.overrun}) {until}",
           file=sys.stderr, flush=True)
-    s.run(rt=not args.no_rt, priority=args.priority, cpu=args.cpu, sync_guard=args.sync_guard_us * 1e-6)
-    write_run_outputs(args.out, s, args.case, figures=not args.no_figures, gains=gains)
+    s.run(rt=not args.no_rt, priority=args.priority, cpu=args.cpu)
+    metrics = write_run_outputs(args.out, s, args.case, figures=not args.no_figures, gains=gains)
+    from tools.experiment import stage2_note
+    note = metrics and stage2_note(metrics)
+    if note:
+        print(f"maglev run: {note}", file=sys.stderr)
     st = s.exe.stats
     rows = len(s.store) // NCOL
     if s.error is not None:

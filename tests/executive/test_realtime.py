@@ -125,7 +125,7 @@ def test_jitter_cli_writes_the_schema(tmp_path):
 
 def test_sweep_cli_short(tmp_path):
     out = tmp_path / "sweep"
-    rc = cli.main(["jitter", "--sweep", "--spreads", "0,300", "--duration", "1.5", "--out", str(out)])
+    rc = cli.main(["jitter", "--sweep", "--spreads", "0,300", "--duration", "23", "--out", str(out)])
     assert rc == 0
     s = json.loads((out / "sweep.json").read_text())
     assert s["spreads_us"] == [0.0, 300.0] and set(s["controllers"]) == {"proposed", "nftsmc1", "nftsmc2"}
@@ -135,27 +135,11 @@ def test_sweep_cli_short(tmp_path):
     assert (out / "sweep.png").stat().st_size > 0
 
 
-def test_phase_lock_puts_the_grid_just_after_the_sample_stream():
-    from types import SimpleNamespace
-
-    from fakes import FakeClock
-    fake = FakeClock(start=10.0, tick=1e-6)
-    phase = 0.37e-3
-
-    class StreamingDaq:
-        realtime = True
-
-        def read_ai(self, ch):   # blocks until the next sample of a 1 kHz stream at phase 0.37 ms
-            k = int((fake.now - phase) / 1e-3) + 1
-            fake.now = phase + k * 1e-3
-            return 0.0
-    me = SimpleNamespace(daq=StreamingDaq(), exe=SimpleNamespace(clock=fake.clock), rig=load_rig(None), dt=1e-3)
-    t0 = Session.phase_lock(me, 150e-6)
-    assert ((t0 - phase) % 1e-3) == pytest.approx(150e-6, abs=3e-6)
-    assert t0 > fake.now
-    assert me.sync == {"arrival_guard_us": 150.0}
-    me.daq.realtime = False
-    assert Session.phase_lock(me, 150e-6) is None
+def test_sweep_refuses_a_duration_without_stage_2(tmp_path):
+    with pytest.raises(cli.UsageError, match="stage 2"):
+        from tools import jitter
+        jitter.main(cli.build_parser(["jitter"]).parse_args(
+            ["jitter", "--sweep", "--spreads", "0,300", "--duration", "21", "--out", str(tmp_path)]))
 
 
 def test_baseline_measures_the_empty_loop():

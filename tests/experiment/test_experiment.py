@@ -32,7 +32,9 @@ def test_short_experiment_writes_schema_logs_and_figures(tmp_path, capsys):
     for law, c in m["controllers"].items():
         assert KEYS <= set(c), law
         assert set(c["rms_error_m"]) == set(c["max_error_m"]) == {"stage1", "stage2"}
-        assert all(isinstance(c["rms_error_m"][k], float) for k in ("stage1", "stage2"))
+        assert isinstance(c["rms_error_m"]["stage1"], float)
+        assert c["rms_error_m"]["stage2"] is None and c["max_error_m"]["stage2"] is None   # ends before 22 s
+    assert m["windows_s"] == {"stage1": [2.0, 3.0], "stage2": None} and m["disturbance_onset_s"] == 20.0
     assert isinstance(m["controllers"]["proposed"]["observer_rms"], float)
     assert m["controllers"]["nftsmc1"]["observer_rms"] is None
     for law in m["controllers"]:
@@ -43,6 +45,7 @@ def test_short_experiment_writes_schema_logs_and_figures(tmp_path, capsys):
         assert (tmp_path / f"{fig}.png").stat().st_size > 10_000
     out = capsys.readouterr().out
     assert "RMS error stage 2 [m]" in out and "proposed" in out and "nftsmc2" in out
+    assert "no stage 2" in out
 
 
 def test_same_seed_same_bits_other_seed_differs(tmp_path):

@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from hil import emulator
+from hil import emulator, links
+from hil.faults import Faults, parse_fault_spec
 from hil.maglev import MaglevRig
 
 REPO = Path(__file__).resolve().parents[2]
@@ -21,12 +22,12 @@ class ThreadEmulator:
     """Emulator.run in a thread, serving `port` (a PtyPort or subclass); stop() wakes and joins it."""
 
     def __init__(self, kind="serial", port=None, mode="lockstep", faults=None, **kw):
-        self.faults = faults or emulator.Faults()
+        self.faults = faults or Faults()
         if kind.startswith("can:"):     # any python-can bus, e.g. can:virtual:name
-            self.link = emulator.open_link("can", kind[4:], self.faults)
+            self.link = links.open_link("can", kind[4:], self.faults)
         else:
-            port = port or emulator.PtyPort()
-            cls = emulator.SerialLink if kind == "serial" else emulator.SlcanPtyLink
+            port = port or links.PtyPort()
+            cls = links.SerialLink if kind == "serial" else links.SlcanPtyLink
             self.link = cls(port, self.faults)
         self.emu = emulator.Emulator(lambda case: MaglevRig(case=case, seed=0), self.link, mode=mode,
                                      faults=self.faults, linger_s=kw.pop("linger_s", 0.0), **kw)

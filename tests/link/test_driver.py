@@ -10,8 +10,9 @@ import tty
 import pytest
 
 import drivers
-from hil import emulator, wire
-from hil.can_codec import slcan_line
+from hil import emulator, links, wire
+from hil.faults import Faults, parse_fault_spec
+from hil.slcan import slcan_line
 from hil.maglev import MaglevRig
 
 LINKS = ["serial", "can"]
@@ -121,8 +122,8 @@ def test_emulator_gone_is_a_link_error_naming_the_link(served):
 
 @pytest.mark.parametrize("kind", LINKS)
 def test_realtime_read_waits_for_a_new_sample_never_repeats(served, kind):
-    emu = served(kind, mode="realtime", watchdog_periods=100_000)
-    with drivers.open_daq(emu.url + "?timeout=0.5&truth=0") as daq:
+    emu = served(kind, mode="realtime", watchdog_s=100)
+    with drivers.open_daq(emu.url + "?timeout=0.5&silence=1&truth=0") as daq:
         assert daq.realtime
         daq.write_ao(0, 2.0)
         periods = []
@@ -134,7 +135,7 @@ def test_realtime_read_waits_for_a_new_sample_never_repeats(served, kind):
 
 
 def test_watchdog_flag_reaches_the_driver(served):
-    emu = served("serial", watchdog_periods=5)
+    emu = served("serial", watchdog_s=0.005)
     with drivers.open_daq(emu.url + "?timeout=1") as daq:
         daq.write_ao(0, 2.0)
         deadline = time.monotonic() + 2.0
@@ -146,7 +147,7 @@ def test_watchdog_flag_reaches_the_driver(served):
 
 # ------------------------------------------------------------------------------------------ fuzz
 
-class GarbagePty(emulator.PtyPort):
+class GarbagePty(links.PtyPort):
     """A pty whose emulator side slips damaged or foreign frames in before what it sends."""
 
     def __init__(self, kind, seed):
@@ -156,14 +157,19 @@ class GarbagePty(emulator.PtyPort):
         self.injected = 0
         self.armed = False
 
-    def write(self, data):
+    def write_some(self, data):
+        data = bytes(data)
+        n = len(data)
         if self.armed:
             extra = bytearray()
             for _ in range(self.rnd.randrange(0, 4)):
                 extra += self._bad(data)
                 self.injected += 1
             data = bytes(extra) + data
-        super().write(data)
+        view = memoryview(data)
+        while view:   # all of it, garbage included: the driver under test keeps reading
+            view = view[super().write_some(view):]
+        return n
 
     def _bad(self, data):
         rnd = self.rnd
@@ -242,7 +248,7 @@ def test_emulator_on_a_given_pyserial_port():
     master, slave = os.openpty()
     tty.setraw(slave)
     name = os.ttyname(slave)
-    link = emulator.open_link("serial", name, emulator.Faults())
+    link = links.open_link("serial", name, Faults())
     try:
         emu = emulator.Emulator(lambda case: MaglevRig(case=case, seed=0), link)
         assert link.url == f"hil-serial:{name}"
@@ -277,8 +283,8 @@ def test_any_python_can_bus_here_the_virtual_one(served):
 
 def test_corrupt_fault_on_a_can_bus_arrives_as_error_frames(served):
     emu = served("can:virtual:maglev-faults", mode="realtime",
-                 faults=emulator.Faults(emulator.parse_fault_spec("corrupt=0.2"), seed=1))
-    with drivers.open_daq(emu.url + "?timeout=0.5&truth=0", open_timeout=5) as daq:
+                 faults=Faults(parse_fault_spec("corrupt=0.2"), seed=1))
+    with drivers.open_daq(emu.url + "?timeout=0.002&silence=5&truth=0", open_timeout=5) as daq:
         for _ in range(100):
             daq.read_ai_code(0)
         errors = daq.stats["framing_errors"]

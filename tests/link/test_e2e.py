@@ -173,36 +173,42 @@ def test_signal_exits_cleanly(serve, link, sig):
     assert [e for e in ev if e["event"] == "coil_off"][-1]["coil_v"] == 0.0
 
 
-def test_realtime_mode_streams_samples(serve):
+def test_realtime_conversions_see_the_plant_on_the_wall_clock(serve):
     emu = serve("--link", "serial", "--mode", "realtime")
-    with drivers.open_daq(emu.url + "?timeout=0.5&truth=0") as daq:
+    with drivers.open_daq(emu.url + "?timeout=0.5&silence=1") as daq:
         assert daq.realtime
         daq.write_ao(0, 2.0)
-        t0 = time.monotonic()
-        p0 = daq._period
-        for _ in range(200):
+        daq.read_ai_code(0)
+        t0, w0 = daq.truth().t, time.monotonic()
+        n = 0
+        while time.monotonic() - w0 < 0.3:       # back to back: the plant keeps wall time
             daq.read_ai_code(0)
-        rate = (daq._period - p0) / (time.monotonic() - t0)
-        assert 700 < rate < 1300, rate        # the emulator's 1 kHz, on its own clock
+            daq.write_ao(0, 2.0)
+            n += 1
+        t1, w1 = daq.truth().t, time.monotonic()
+        assert n > 10 and daq.stats["held_uses"] == 0
+        assert abs((t1 - t0) - (w1 - w0)) < 0.05
 
 
 def test_fault_injection_is_seen_by_the_driver(serve):
     emu = serve("--link", "serial", "--mode", "realtime", "--fault", "drop=0.05,corrupt=0.05")
-    with drivers.open_daq(emu.url + "?timeout=0.5&truth=0", open_timeout=5) as daq:
+    with drivers.open_daq(emu.url + "?timeout=0.01&silence=5&truth=0", open_timeout=5) as daq:
         for _ in range(400):
             daq.read_ai_code(0)
         assert daq.stats["seq_gaps"] > 0 and daq.stats["crc_errors"] + daq.stats["framing_errors"] > 0
+        assert daq.stats["late_samples"] > 0        # each lost answer is counted, never silent
 
 
-def test_freeze_fault_flags_a_frozen_sensor(serve):
+def test_freeze_fault_reaches_the_driver_as_a_fault(serve):
     emu = serve("--link", "serial", "--fault", "freeze=0.05")
     with drivers.open_daq(emu.url + "?timeout=1") as daq:
         codes = []
-        for _ in range(150):
-            daq.write_ao(0, 4.5)
-            codes.append(daq.read_ai_code(0))
-        assert len(set(codes[60:])) == 1 and len(set(codes[:60])) > 1
-        assert daq.status.flags & 2
+        with pytest.raises(drivers.DaqFaultError, match="sensor frozen"):
+            for _ in range(150):
+                daq.write_ao(0, 4.5)
+                codes.append(daq.read_ai_code(0))
+        assert 40 < len(codes) < 60 and len(set(codes[:40])) > 1
+        assert daq.events[-1]["event"] == "sensor_frozen"
 
 
 @pytest.mark.parametrize("args, what", [
