@@ -28,7 +28,8 @@ import tty
 import numpy as np
 
 from hil import wire
-from hil.can_codec import (CanDecoder, CanEncoder, SlcanAdapter, TO_EMULATOR_IDS, slcan_line)
+from hil.can_codec import CanDecoder, CanEncoder, TO_EMULATOR_IDS
+from hil.slcan import SlcanAdapter, slcan_line
 from hil.wire import Command, Control
 
 STATUS_EVERY = 100      # periods between unsolicited Status messages

@@ -10,7 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hil import can_codec, wire
-from hil.can_codec import CanDecoder, CanEncoder, SlcanAdapter, slcan_line
+from hil.can_codec import CanDecoder, CanEncoder
+from hil.slcan import SlcanAdapter, slcan_line
 from hil.wire import Command, Control, Sample
 
 

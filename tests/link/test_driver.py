@@ -11,8 +11,8 @@ import pytest
 
 import drivers
 from hil import emulator, wire
-from hil.can_codec import slcan_line
 from hil.maglev import MaglevRig
+from hil.slcan import slcan_line
 
 LINKS = ["serial", "can"]
 

@@ -8,8 +8,9 @@ import random
 import pytest
 
 from hil import emulator, wire
-from hil.can_codec import CanEncoder, slcan_line
+from hil.can_codec import CanEncoder
 from hil.emulator import Emulator, Faults, SerialLink, SlcanPtyLink
+from hil.slcan import slcan_line
 from hil.maglev import MaglevRig
 from hil.wire import Command, Control, Sample, Status, TruthMsg
 
