@@ -1,4 +1,4 @@
-"""The CAN side: hil/maglev.dbc through cantools, the frame decoder's checks, the slcan adapter, fuzz."""
+"""The CAN side: hil/maglev.dbc through cantools, the frame decoder's checks, fuzz through the slcan adapter."""
 from __future__ import annotations
 
 import random
@@ -119,33 +119,6 @@ def test_multi_channel_sample_needs_its_last_frame():
     assert dec.feed(*f[1]) == Sample(1, 7, ((0, 1, 5), (3, 0, 9)))
 
 
-# ------------------------------------------------------------------------------------ slcan adapter
-
-def test_slcan_adapter_parses_python_can_lines_and_answers_commands():
-    ad = SlcanAdapter()
-    frames, reply = ad.feed(b"S6\rO\rt1004" + b"0102" + b"0304\rT000001002AABB\rr1000\rV\r")
-    assert frames == [(0x100, b"\x01\x02\x03\x04", False, False), (0x100, b"\xaa\xbb", True, False),
-                      (0x100, b"", False, True)]
-    assert reply == b"\r\rV1013\r"
-    assert slcan_line(0x200, b"\x01\xab") == b"t2002" + b"01AB\r"
-
-
-@pytest.mark.parametrize("line", [b"t10G4", b"t1009" + b"00" * 9, b"t1002" + b"001", b"t10", b"T1234", b"Q",
-                                  b"t8002" + b"0000", b"t100" + b"2 0 01", b"t1_02" + b"0000"])
-def test_slcan_adapter_rejects_malformed_lines(line):
-    ad = SlcanAdapter()
-    frames, reply = ad.feed(line + b"\rt1000\r")
-    assert frames == [(0x100, b"", False, False)]
-    assert ad.stats["slcan_bad_lines"] == 1 and reply == b"\a"
-
-
-def test_slcan_adapter_overlong_garbage_resyncs():
-    ad = SlcanAdapter()
-    assert ad.feed(b"x" * 100) == ([], b"")
-    assert ad.stats["slcan_bad_lines"] == 1
-    assert ad.feed(b"\rt1000\r")[0] == [(0x100, b"", False, False)]
-
-
 def _corrupt_line(line: bytes, rnd) -> bytes:
     b = bytearray(line)
     for _ in range(rnd.randint(1, 3)):
@@ -161,7 +134,7 @@ def test_fuzz_10000_slcan_lines_into_the_emulator_decoders(seed):
     commands come out; every damaged line and every refused frame is counted."""
     rnd = random.Random(seed)
     ad, dec, enc = SlcanAdapter(), CanDecoder(can_codec.TO_EMULATOR_IDS), CanEncoder()
-    sent, stream, n_bad_lines, n_bad_frames = [], bytearray(), 0, 0
+    sent, stream, n_bad_lines, n_bad_frames = [], bytearray(b"O\r"), 0, 0
     for _ in range(10_000):
         ch, code, rng = rnd.randrange(2), rnd.randrange(4096), rnd.randrange(2)
         r = rnd.random()

@@ -181,6 +181,7 @@ def test_fuzz_10000_frames_none_applied_to_the_plant():
 def test_fuzz_10000_can_lines_none_applied_to_the_plant():
     rnd = random.Random(2)
     emu, port = make(link_cls=SlcanPtyLink)
+    port.rx += b"O\r"   # python-can opens the channel first; a closed adapter passes no frames
     ref = MaglevRig(case=1, seed=0)
     enc = CanEncoder()
     for _ in range(10_000):
