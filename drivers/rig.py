@@ -9,6 +9,9 @@ unknown keys:
     [calibration]  Calibration              sensor volts -> metres on the real rig
     [safety]       SafetyLimits             position window and coil voltage limit
 
+Rig checks the safety window against the plant's stops: an edge far past a stop (the ball could
+never cross it) or beyond the other stop (the ball could never be inside) is refused.
+
 See tools/rigs/feedback-33-942.toml for a commented example.
 """
 from __future__ import annotations
@@ -21,12 +24,20 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from .board import AREFS
+from .board import AREFS, PCI1711
 from .errors import DaqValueError
 
 
 class RigFileError(DaqValueError):
     """A rig file or rig parameter that cannot be used (names the file, section and key)."""
+
+
+AO_V_MAX = max(r.hi for r in PCI1711.ao.ranges)
+# How far past the plant's stops the safety window may reach, as a fraction of the travel between
+# them: the window is read through the sensor, so it needs room for noise and calibration error (the
+# default reaches 0.5 mm above the upper stop and 1.5 mm below the stand, so the ball resting on the
+# stand reads inside it), but an edge far past a stop can never be crossed and is no limit at all.
+WINDOW_SLACK = 0.1
 
 
 def _real(cls: str, name: str, value, condition: str, ok) -> float:
@@ -106,7 +117,7 @@ class Calibration(_FromDict):
 @dataclasses.dataclass(frozen=True)
 class SafetyLimits(_FromDict):
     """Position window h_min_m..h_max_m (outside it the controller must stop, coil to 0 V) and the
-    coil voltage limit u_max_v (the amplifier's 0..4.5 V)."""
+    coil voltage limit u_max_v (the amplifier's 0..4.5 V). Rig checks the window against the plant."""
 
     h_min_m: float = 0.0015
     h_max_m: float = 0.0275
@@ -118,7 +129,9 @@ class SafetyLimits(_FromDict):
         lo = self.h_min_m
         object.__setattr__(self, "h_max_m", _real(n, "h_max_m", self.h_max_m, f"> h_min_m ({lo})",
                                                   lambda x: x > lo))
-        object.__setattr__(self, "u_max_v", _real(n, "u_max_v", self.u_max_v, "> 0 V", lambda x: x > 0.0))
+        object.__setattr__(self, "u_max_v", _real(n, "u_max_v", self.u_max_v,
+                                                  f"> 0 and <= {AO_V_MAX:g} V (the PCI-1711 AO range)",
+                                                  lambda x: 0.0 < x <= AO_V_MAX))
 
     def h_in_window(self, h: float) -> bool:
         return self.h_min_m <= h <= self.h_max_m
@@ -144,6 +157,20 @@ class Rig:
     calibration: Calibration = dataclasses.field(default_factory=Calibration)
     safety: SafetyLimits = dataclasses.field(default_factory=SafetyLimits)
 
+    def __post_init__(self):
+        p, w = self.plant, self.safety
+        slack = WINDOW_SLACK * (p.h_stand - p.h_min)
+        # Rounded as the message prints them, so that a window edge copied from it is accepted.
+        lo, hi = (float(f"{x:g}") for x in (max(p.h_min - slack, 0.0), p.h_stand + slack))
+        span = (f"the plant's travel h_min..h_stand ({p.h_min:g}..{p.h_stand:g} m) and {WINDOW_SLACK:.0%} "
+                "of it past either stop, not above the magnet face (0)")
+        # Each edge must also fall on the travel's side of the other stop, or the ball could never
+        # be inside the window.
+        if not lo <= w.h_min_m < p.h_stand:
+            raise RigFileError(f"[safety] h_min_m: must be in [{lo:g}, {p.h_stand:g}) m ({span}), got {w.h_min_m!r}")
+        if not p.h_min < w.h_max_m <= hi:
+            raise RigFileError(f"[safety] h_max_m: must be in ({p.h_min:g}, {hi:g}] m ({span}), got {w.h_max_m!r}")
+
 
 def _section_types():
     from hil.maglev import PlantParams, SensorParams
@@ -164,8 +191,13 @@ def rig_from_dict(data: Mapping[str, Any], where: str = "rig") -> Rig:
             try:
                 parts[name] = cls.from_dict(data[name])
             except (ValueError, TypeError) as exc:
-                raise RigFileError(f"{where}: [{name}] {exc}") from exc
-    return Rig(**parts)
+                # The classes name themselves for callers in Python; in a file the section says which.
+                msg = str(exc).removeprefix(f"{cls.__name__}.").removeprefix(f"{cls.__name__}: ")
+                raise RigFileError(f"{where}: [{name}] {msg}") from exc
+    try:
+        return Rig(**parts)
+    except RigFileError as exc:
+        raise RigFileError(f"{where}: {exc}") from exc
 
 
 def read_rig(path: str | Path) -> Rig:

@@ -31,6 +31,9 @@ AO_RANGES = ((0.0, 5.0), (0.0, 10.0))
 AI_CHANNELS = 16
 AO_CHANNELS = 2
 AO_MAXDATA = 4095
+AO_V_MAX = max(hi for _, hi in AO_RANGES)   # no coil voltage past the card's widest AO range
+# RK4 steps per period: far more than any accuracy needs, and each one costs per-period budget.
+MAX_SUBSTEPS = 1000
 
 _NOISE_BLOCK = 4096  # noise drawn this many at a time, so a period costs no numpy call
 
@@ -49,7 +52,7 @@ def _check_real(cls_name: str, name: str, value, *, condition: str, ok) -> float
 
 def _check_int(cls_name: str, name: str, value, *, condition: str, ok) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise ValueError(f"{cls_name}.{name}: must be an integer, got {value!r}")
+        raise ValueError(f"{cls_name}.{name}: must be an integer, {condition}, got {value!r}")
     n = int(value)
     if not ok(n):
         raise ValueError(f"{cls_name}.{name}: must satisfy {condition}, got {value!r}")
@@ -74,7 +77,7 @@ class _FromDict:
 
 @dataclasses.dataclass(frozen=True)
 class PlantParams(_FromDict):
-    """Plant eq (40) and rig defaults (DESIGN.md section 5); SI units.
+    """Plant eq (40) and rig defaults; SI units.
 
     gamma is the plant's true Gamma = sigma*K^2/m, gamma_nominal the controller's Gamma_hat (used only
     to report the true lumped uncertainty). mass and k_amp are the paper's m and K, kept for the
@@ -97,8 +100,11 @@ class PlantParams(_FromDict):
     def __post_init__(self):
         name = type(self).__name__
         pos = dict(condition="> 0", ok=lambda x: x > 0.0)
-        for f in ("g", "gamma", "gamma_nominal", "mass", "k_amp", "h_stand", "u_max"):
+        for f in ("g", "gamma", "gamma_nominal", "mass", "k_amp", "h_stand"):
             object.__setattr__(self, f, _check_real(name, f, getattr(self, f), **pos))
+        object.__setattr__(self, "u_max", _check_real(
+            name, "u_max", self.u_max, condition=f"0 < u_max <= {AO_V_MAX:g} V (the PCI-1711 AO range)",
+            ok=lambda x: 0.0 < x <= AO_V_MAX))
         hs = self.h_stand
         object.__setattr__(self, "h_min", _check_real(
             name, "h_min", self.h_min, condition=f"0 < h_min < h_stand ({hs})", ok=lambda x: 0.0 < x < hs))
@@ -109,7 +115,8 @@ class PlantParams(_FromDict):
         object.__setattr__(self, "coil_tau", _check_real(
             name, "coil_tau", self.coil_tau, condition=">= 0 (0 = no coil lag)", ok=lambda x: x >= 0.0))
         object.__setattr__(self, "substeps", _check_int(
-            name, "substeps", self.substeps, condition=">= 1", ok=lambda n: n >= 1))
+            name, "substeps", self.substeps, condition=f"1 <= substeps <= {MAX_SUBSTEPS}",
+            ok=lambda n: 1 <= n <= MAX_SUBSTEPS))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -76,3 +76,11 @@ def test_dead_device_is_one_line_exit_1(capsys, fake_comedi):
 def test_usage_errors_exit_2(capsys, args, match):
     rc, out, err = run(capsys, *args)
     assert rc == 2 and match in err and err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_a_rig_file_past_the_physical_limits_is_one_line_exit_2(capsys, tmp_path):
+    rig = tmp_path / "bad.toml"
+    rig.write_text("[plant]\nu_max = 1000\n")
+    rc, out, err = run(capsys, "--daq", "sim://maglev", "--rig", str(rig))
+    assert rc == 2 and out == ""
+    assert err == f"maglev check: rig file {rig}: [plant] u_max: must satisfy 0 < u_max <= 10 V (the PCI-1711 AO range), got 1000\n"

@@ -44,7 +44,8 @@ def test_safety_window():
     (lambda: Calibration(gain_v_per_m=0.0), r"Calibration.gain_v_per_m: must be != 0"),
     (lambda: Calibration(offset_v=math.nan), r"Calibration.offset_v: must be finite, got nan"),
     (lambda: SafetyLimits(h_min_m=0.02, h_max_m=0.01), r"SafetyLimits.h_max_m: must be > h_min_m \(0.02\)"),
-    (lambda: SafetyLimits(u_max_v=-1), r"SafetyLimits.u_max_v: must be > 0 V"),
+    (lambda: SafetyLimits(u_max_v=-1), r"SafetyLimits.u_max_v: must be > 0 and <= 10 V"),
+    (lambda: SafetyLimits(u_max_v=10.01), r"SafetyLimits.u_max_v: must be > 0 and <= 10 V \(the PCI-1711 AO range\)"),
     (lambda: RigMap.from_dict({"ai_chanel": 1}), r"RigMap: unknown key 'ai_chanel'; valid keys: ai_channel, "),
     (lambda: SafetyLimits.from_dict([1]), r"SafetyLimits: expected a table, got list"),
 ])
@@ -82,18 +83,39 @@ def test_partial_file_takes_defaults(tmp_path):
 @pytest.mark.parametrize("text,match", [
     ("[plant]\ng = 9.81\n[motor]\nx = 1\n", r"rig file .*rig.toml: unknown section \[motor\]; valid sections: "
                                              r"\[plant\], \[sensor\], \[daq\], \[calibration\], \[safety\]"),
-    ("[daq]\nai_channel = 0\nchannel = 1\n", r"rig file .*rig.toml: \[daq\] RigMap: unknown key 'channel'"),
-    ("[plant]\nmass = -1\n", r"rig file .*rig.toml: \[plant\] PlantParams.mass: must satisfy > 0"),
-    ("[sensor]\nnoise = 1\n", r"rig file .*rig.toml: \[sensor\] SensorParams: unknown parameter 'noise'"),
-    ("[safety]\nh_max_m = 0.001\n", r"\[safety\] SafetyLimits.h_max_m: must be > h_min_m"),
+    ("[daq]\nai_channel = 0\nchannel = 1\n", r"rig file .*rig.toml: \[daq\] unknown key 'channel'"),
+    ("[plant]\nmass = -1\n", r"rig file .*rig.toml: \[plant\] mass: must satisfy > 0"),
+    ("[sensor]\nnoise = 1\n", r"rig file .*rig.toml: \[sensor\] unknown parameter 'noise'"),
+    ("[safety]\nh_max_m = 0.001\n", r"\[safety\] h_max_m: must be > h_min_m"),
     ("[daq\n", r"rig file .*rig.toml: not valid TOML"),
     ("ai_channel = 1\n", r"unknown section \[ai_channel\]"),
+    # past the physical limits: the message names the bound
+    ("[plant]\nu_max = 1000\n", r"\[plant\] u_max: must satisfy 0 < u_max <= 10 V .*, got 1000$"),
+    ("[plant]\nsubsteps = 3e6\n", r"\[plant\] substeps: must be an integer, 1 <= substeps <= 1000, got 3000000.0$"),
+    ("[plant]\nsubsteps = 3000000\n", r"\[plant\] substeps: must satisfy 1 <= substeps <= 1000, got 3000000$"),
+    ("[safety]\nu_max_v = 1000\n", r"\[safety\] u_max_v: must be > 0 and <= 10 V .*, got 1000$"),
+    ("[safety]\nh_min_m = -1e300\nh_max_m = 1e300\n", r"\[safety\] h_min_m: must be in \[0, 0.026\) m .*, got -1e\+300$"),
+    ("[safety]\nh_max_m = 1e300\n", r"\[safety\] h_max_m: must be in \(0.002, 0.0284\] m .*, got 1e\+300$"),
+    # entirely below the stand, where the ball can never be
+    ("[safety]\nh_min_m = 0.027\nh_max_m = 0.028\n", r"\[safety\] h_min_m: must be in \[0, 0.026\) m"),
+    # entirely above the upper stop
+    ("[safety]\nh_min_m = 0.0\nh_max_m = 0.0015\n", r"\[safety\] h_max_m: must be in \(0.002, 0.0284\] m"),
+    # the window follows the plant of the same file: a stand at 40 mm allows 43.8 mm
+    ("[plant]\nh_stand = 0.04\nh0 = 0.04\n[safety]\nh_max_m = 0.044\n", r"h_max_m: must be in \(0.002, 0.0438\] m"),
 ])
 def test_bad_files_name_the_file_section_and_key(tmp_path, text, match):
     f = tmp_path / "rig.toml"
     f.write_text(text)
-    with pytest.raises(RigFileError, match=match):
+    with pytest.raises(RigFileError, match=match) as err:
         load_rig(f)
+    assert not re.search(r"PlantParams|SensorParams|RigMap|Calibration|SafetyLimits", str(err.value))
+
+
+def test_windows_within_the_slack_past_the_stops_are_accepted():
+    # The default reaches past both stops (1.5 < 2 mm, 27.5 > 26 mm); a window wholly inside the
+    # travel, one short of the stand, and the extreme edges are legitimate too.
+    for lo, hi in ((0.0015, 0.0275), (0.005, 0.02), (0.0015, 0.0255), (0.0, 0.0284)):
+        assert Rig(safety=SafetyLimits(h_min_m=lo, h_max_m=hi)).safety.h_max_m == hi
 
 
 def test_missing_files(tmp_path):

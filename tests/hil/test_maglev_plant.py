@@ -306,6 +306,16 @@ def test_plant_params_errors_name_the_parameter(kwargs, name):
         PlantParams.from_dict(kwargs)
 
 
+def test_plant_params_hold_the_physical_limits_of_the_card_and_the_integrator():
+    # The widest PCI-1711 AO range is 0..10 V; more than 1000 RK4 steps a period buys nothing.
+    assert PlantParams(u_max=10).u_max == 10.0 and PlantParams(substeps=1000).substeps == 1000
+    for kwargs, bound in (({"u_max": 10.001}, r"0 < u_max <= 10 V"), ({"u_max": 1000}, r"0 < u_max <= 10 V"),
+                          ({"substeps": 1001}, r"1 <= substeps <= 1000"),
+                          ({"substeps": 3_000_000}, r"1 <= substeps <= 1000")):
+        with pytest.raises(ValueError, match=rf"{bound}.*, got {list(kwargs.values())[0]}$"):
+            PlantParams.from_dict(kwargs)
+
+
 @pytest.mark.parametrize("kwargs, name", [
     ({"gain_v_per_m": 0.0}, "gain_v_per_m"), ({"noise_v": -1e-3}, "noise_v"), ({"offset_v": "x"}, "offset_v"),
     ({"ai_bits": 0}, "ai_bits"), ({"ai_bits": 12.0}, "ai_bits"), ({"ai_bits": 25}, "ai_bits"),
