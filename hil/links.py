@@ -17,7 +17,7 @@ from collections import deque
 from hil import wire
 from hil.can_codec import CanDecoder, CanEncoder, TO_EMULATOR_IDS
 from hil.faults import Faults, corrupt_bytes, corrupt_line
-from hil.slcan import SlcanAdapter, slcan_line
+from hil.slcan import SlcanAdapter
 
 # About 50 ms of the busiest traffic (slcan with truth at 1 kHz); past it a silent peer costs frames,
 # not memory or time.
@@ -300,15 +300,12 @@ class SlcanPtyLink(_CanLink):
         return out
 
     def _frame(self, f) -> None:
-        if self.adapter.is_open:   # a closed adapter forwards nothing to the host
-            self._queue(slcan_line(*f), corrupt_line)
+        line = self.adapter.encode(*f)
+        if line is not None:   # a closed adapter forwards nothing to the host
+            self._queue(line, corrupt_line)
 
     def peer_errors(self) -> int:
-        return super().peer_errors() + self.adapter.bad_lines()
-
-    def reconnected(self) -> None:
-        super().reconnected()
-        self.adapter.reset()
+        return super().peer_errors() + self.adapter.peer_errors()
 
     def close(self) -> None:
         self.port.close()

@@ -12,8 +12,8 @@ import pytest
 import drivers
 from hil import emulator, links, wire
 from hil.faults import Faults, parse_fault_spec
-from hil.slcan import slcan_line
 from hil.maglev import MaglevRig
+from hil.slcan import slcan_line
 
 LINKS = ["serial", "can"]
 

@@ -8,11 +8,11 @@ import random
 import pytest
 
 from hil import emulator, links, wire
-from hil.faults import Faults, parse_fault_spec
 from hil.can_codec import CanEncoder
-from hil.slcan import slcan_line
 from hil.emulator import Emulator
+from hil.faults import Faults, parse_fault_spec
 from hil.links import SerialLink, SlcanPtyLink
+from hil.slcan import slcan_line
 from hil.maglev import MaglevRig
 from hil.wire import Command, Control, Sample, Status, TruthMsg
 
@@ -258,6 +258,7 @@ def test_fuzz_10000_frames_none_applied_to_the_plant():
 def test_fuzz_10000_can_lines_none_applied_to_the_plant():
     rnd = random.Random(2)
     emu, port = make(link_cls=SlcanPtyLink)
+    port.rx += b"O\r"   # python-can opens the channel first; a closed adapter passes no frames
     ref = MaglevRig(case=1, seed=0)
     enc = CanEncoder()
     for _ in range(10_000):
