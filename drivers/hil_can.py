@@ -20,8 +20,8 @@ import time
 from hil import can_codec
 
 from .board import PCI1711
-from .errors import DaqLinkError, DaqValueError
-from .hil_serial import LINK_OPTIONS, LinkDAQ, _flag, lock_exclusive, release_exclusive
+from .errors import DaqBusyError, DaqLinkError, DaqValueError
+from .hil_serial import LINK_OPTIONS, LinkDAQ, _flag, lock_exclusive, mark_tty_exclusive, release_exclusive
 
 
 def _slcan_bulk_class():
@@ -121,6 +121,19 @@ class HilCanDAQ(LinkDAQ):
         kw = {}
         if bitrate is not None:
             kw["bitrate"] = bitrate
+        # slcan: take the one-client lock before python-can opens the tty, since opening writes adapter
+        # commands (O, C) that would close the adapter under the controller already using it.
+        self._lock_fd = None
+        if interface == "slcan":
+            try:
+                self._lock_fd = os.open(channel, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+            except OSError as exc:
+                raise DaqLinkError(f"{self.link_name}: cannot open the bus: {exc}") from exc
+            try:
+                lock_exclusive(self._lock_fd, self.link_name, tty_exclusive=False)
+            except DaqBusyError:
+                os.close(self._lock_fd)
+                raise
         try:
             if interface == "slcan":
                 cls = _slcan_bulk_class() if fast_read else can.interfaces.slcan.slcanBus
@@ -129,20 +142,28 @@ class HilCanDAQ(LinkDAQ):
             else:
                 self._bus = can.Bus(interface=interface, channel=channel, **kw)
         except (can.CanError, OSError, ValueError, ImportError) as exc:
+            self._release_lock()
             raise DaqLinkError(f"{self.link_name}: cannot open the bus: {exc}") from exc
         try:
             self._dec = can_codec.CanDecoder(can_codec.TO_CONTROLLER_IDS)
             self._enc = can_codec.CanEncoder()
             super().__init__(PCI1711, **common)
             if interface == "slcan":
-                lock_exclusive(self._bus.serialPortOrig.fileno(), self.link_name)
+                mark_tty_exclusive(self._bus.serialPortOrig.fileno())
             self._setup(timeout=timeout, open_timeout=open_timeout, silence=silence, truth=truth, reset=reset,
                         seed=seed, case=case, decoder_stats=self._dec.stats)
             self._dec.stats = self.stats
             self._start()
         except BaseException:
             self._bus.shutdown()
+            self._release_lock()
             raise
+
+    def _release_lock(self) -> None:
+        if self._lock_fd is not None:
+            release_exclusive(self._lock_fd)
+            os.close(self._lock_fd)
+            self._lock_fd = None
 
     def _send_frames(self, frames) -> None:
         can = self._can
@@ -184,8 +205,7 @@ class HilCanDAQ(LinkDAQ):
 
     def _close_link(self) -> None:
         try:
-            if hasattr(self._bus, "serialPortOrig"):   # slcan: the tty we marked exclusive
-                release_exclusive(self._bus.serialPortOrig.fileno())
             self._bus.shutdown()
         except (self._can.CanError, OSError):
             pass
+        self._release_lock()

@@ -82,18 +82,26 @@ _LINK_STATS = ("timeouts", "late_samples", "held_uses", "stale_samples", "frames
                "watchdog_flags")
 
 
-def lock_exclusive(fd: int, link_name: str) -> None:
+def lock_exclusive(fd: int, link_name: str, tty_exclusive: bool = True) -> None:
     """One client per port: flock it (holds for root too) and mark the tty exclusive (TIOCEXCL)."""
     import fcntl
-    import termios
 
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
         raise DaqBusyError(f"{link_name}: the rig is in use: another controller has this port open") from None
+    if tty_exclusive:
+        mark_tty_exclusive(fd)
+
+
+def mark_tty_exclusive(fd: int) -> None:
+    """TIOCEXCL: further unprivileged opens of the tty fail with EBUSY."""
+    import fcntl
+    import termios
+
     try:
         fcntl.ioctl(fd, termios.TIOCEXCL)
-    except OSError:   # not a tty (a socket:// URL, ...): the lock above is all there is
+    except OSError:   # not a tty (a socket:// URL, ...): the lock is all there is
         pass
 
 
@@ -144,7 +152,7 @@ class LinkDAQ(DAQ):
         self._period = -1          # its period (lockstep) or conversion tag (realtime)
         self._returned = -1        # realtime: the period last returned by a read
         self._tag = 0              # realtime: the last conversion tag sent
-        self._last_rx = time.monotonic()
+        self._asked_at = None      # realtime: when the oldest conversion still unanswered was sent
         self._truth_msg = None
         self._opening = False      # during the handshake (see _start)
         self.status = None         # the emulator's last Status
@@ -158,7 +166,7 @@ class LinkDAQ(DAQ):
         cls = msg.__class__
         if cls is Sample:
             p = msg.period
-            self._last_rx = time.monotonic()
+            self._asked_at = None      # the link answers: whatever silence there was has ended
             if self._opening:
                 # Whatever the emulator still sent to a previous session may come first; the reset's
                 # period-0 sample then counts, older or not.
@@ -290,18 +298,26 @@ class LinkDAQ(DAQ):
         self._tag = tag
         self._send_control(wire.OP_CONVERT, tag)
         clock = time.monotonic
-        deadline = clock() + self.timeout
+        asked = clock()
+        if self._asked_at is None:
+            self._asked_at = asked
+        deadline = asked + self.timeout
         while True:
             self._poll(deadline - clock())
             if self._fresh():
                 break
             now = clock()
             if now >= deadline:
+                self._poll(0.0)   # this process may have been descheduled past the deadline: look again
+                if self._fresh():
+                    break
                 st = self.stats
                 st["late_samples"] += 1
                 if self._period == self._returned:
                     st["held_uses"] += 1
-                silent = now - self._last_rx
+                # Silence is the link's: from the oldest request it left unanswered, not from the last
+                # sample (a controller that was itself descheduled has heard nothing either).
+                silent = now - self._asked_at if self._asked_at is not None else 0.0
                 if silent > self.silence:
                     st["timeouts"] += 1
                     raise DaqTimeoutError(f"{self.link_name}: no sample for {silent * 1e3:.0f} ms, past the "
@@ -455,7 +471,9 @@ class HilSerialDAQ(LinkDAQ):
                 self._ser.timeout = max(timeout, 0.0)
                 data = self._ser.read(max(1, self._ser.in_waiting))
             else:
-                if timeout > 0.0 and not select.select([fd], [], [], timeout)[0]:
+                # Always ask select first: with VMIN = VTIME = 0 an empty tty reads b"", which
+                # after a readable select means a hang-up and otherwise means nothing yet.
+                if not select.select([fd], [], [], timeout if timeout > 0.0 else 0.0)[0]:
                     return
                 try:
                     data = os.read(fd, 65536)

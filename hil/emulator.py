@@ -27,6 +27,7 @@ event write is counted, never fatal.
 """
 from __future__ import annotations
 
+import gc
 import json
 import os
 import select
@@ -44,6 +45,7 @@ STATUS_EVERY = 100      # lockstep: periods between unsolicited Status messages
 STATUS_EVERY_S = 0.1    # realtime: seconds between them
 IDLE_S = 0.01           # realtime: the plant is caught up at least this often, read or not
 DEFAULT_AI_RANGE = 1    # +-5 V: the sensor's -2.6..+2.6 V
+GC_EVERY_S = 1.0        # young-generation collections, between messages
 
 
 class Emulator:
@@ -328,9 +330,20 @@ class Emulator:
         clock = self.clock
         self.send_status()
         link.flush(clock())
+        # A full collection with numpy and cantools loaded takes milliseconds, which the controller
+        # would see as silence: freeze what set-up made, and collect only the young generations, on
+        # a schedule, between messages.
+        gc.collect()
+        gc.freeze()
+        was_enabled = gc.isenabled()
+        gc.disable()
+        next_gc = clock() + GC_EVERY_S
         reason = None
         while reason is None:
             now = clock()
+            if now >= next_gc:
+                gc.collect(1)
+                next_gc = now + GC_EVERY_S
             timeout = max(0.0, self.next_wakeup(now) - now)
             if fd is None:   # a port without a descriptor: poll it every 0.2 ms
                 timeout = min(timeout, 2e-4)
@@ -351,6 +364,8 @@ class Emulator:
                 self.turn(clock(), readable)
             except PeerGone as exc:
                 reason = self._peer_gone(exc, wake_fd)
+        if was_enabled:
+            gc.enable()
         if reason != "peer_gone":
             self._coil_off(reason)
         try:

@@ -83,4 +83,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    # `python -m tools.cli` runs this file as __main__: dispatch through the imported module, so the
+    # UsageError the subcommands raise (tools.cli's) is the one main() catches.
+    from tools.cli import main as _main
+    sys.exit(_main())

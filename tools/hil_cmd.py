@@ -53,6 +53,15 @@ def add_arguments(parser) -> None:
                    help="realtime: skip the best-effort SCHED_FIFO (priority 70) and mlockall of the emulator")
     p.add_argument("--linger", type=float, default=2.0, metavar="S",
                    help="after the peer closes the port, wait this long for a new one before exiting (default 2)")
+    _add_soak(sub)
+
+
+def _add_soak(sub) -> None:
+    from tools import soak
+
+    p = sub.add_parser("soak", help="soak the realtime path: many runs against realtime emulators, as counts",
+                       description=soak.__doc__.split("\n\n")[0])
+    soak.add_arguments(p)
 
 
 def _make_rig_factory(args):
@@ -81,13 +90,14 @@ def _make_rig_factory(args):
 
 
 def main(args) -> int:
+    if args.hil_command == "soak":
+        from tools import soak
+        return soak.main(args)
     from firmware_py.executive import realtime_setup
     from hil import emulator
     from hil.faults import Faults, parse_fault_spec
     from hil.links import open_link
 
-    if args.hil_command != "serve":
-        raise UsageError(f"unknown hil action {args.hil_command!r}")
     if not (args.dt > 0.0) or args.dt > 1.0:
         raise UsageError(f"--dt {args.dt}: must be in (0, 1] s")
     if args.seed < 0:
