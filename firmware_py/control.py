@@ -22,12 +22,21 @@ The observer's sliding variable varpi has two forms (DESIGN.md section 6.1):
 
 * ``PROOF`` (default): varpi = Delta_hat - Delta, the quantity the proof (14)-(16) works with, formed
   from the one-period increment of v_tilde plus the N3 terms (the first line of (12) without its
-  integral): varpi_k = (v~_k - v~_{k-1})/dt + N3(v~_{k-1}). With (11) this is Delta_hat minus the
-  uncertainty measured over the period, and (12) drives it to zero in finite time when
-  Delta* > |dDelta/dt|.
+  integral): varpi_k = (v~_k - v~_{k-1})/dt + N3(v~_{k-1}). (12) drives it to zero in finite time
+  when Delta* > |dDelta/dt|.
 * ``LITERAL``: (12) as printed, varpi integrated. Then d(varpi)/dt = Delta_hat - Delta: the estimation
   error is driven by its own integral through a relay, an undamped oscillator that does not converge
   (tests/firmware/test_convergence.py shows both).
+
+Eq (11)'s N3 term cancels in varpi, in both forms. With v_k = v_{k-1} + dt (nominal + Delta_hat - N3)
+(11) and v~ = v - x2, the increment v~_k - v~_{k-1} is dt (nominal + Delta_hat - N3) - (x2_k - x2_{k-1}),
+and both forms add N3 back: varpi_k = nominal + Delta_hat - (x2_k - x2_{k-1})/dt (proof) and
+varpi_k = varpi_{k-1} + dt (nominal + Delta_hat) - (x2_k - x2_{k-1}) (literal). The observer state v
+then feeds nothing but N3, so the gains of (11) (alpha3, beta3, eta3, mu3, omega3) have no effect on
+u, Delta_hat or any output, in exact arithmetic and here bit for bit: the step forms varpi from these
+cancelled expressions (v, v~ and N3 are not computed; tests/firmware/test_equations.py holds the
+cancelled form against (11)-(12) transcribed with N3, and test_control.py shows the (11) gains
+changing no output bit). The paper's (11) gains stay in ProposedGains, validated, for the record.
 """
 import math
 
@@ -42,6 +51,7 @@ NFTSMC2 = "nftsmc2"
 LAWS = (PROPOSED, NFTSMC1, NFTSMC2)
 PROOF = 0
 LITERAL = 1
+_NAN = float("nan")
 
 
 class StepInputError(ValueError):
@@ -56,8 +66,7 @@ class NftsmAxis:
     """One axis on the NFTSM surface (19): the proposed law when ``observer`` is given, else NFTSMC2.
 
     surface  = (alpha1, beta1, eta1, mu1, omega1, eps1)                       of (19)
-    observer = (alpha3, beta3, eta3, mu3, omega3, eps3,                       of (11)
-                alpha4, beta4, eta4, mu4, omega4, eps4,                       of (12)
+    observer = (alpha4, beta4, eta4, mu4, omega4, eps4,                       of (12)
                 Delta0, Delta_d, psi0, rho, k0, k1, kappa, theta)             of (17)-(18), or None
     reach    = (alpha2, beta2, phi2, lambda2)                                 of (26)
     lam, k_sw: Lambda and Delta* + nu of (39)/(48) (NFTSMC2 only)
@@ -74,12 +83,10 @@ class NftsmAxis:
         self.lam, self.k_sw = lam, k_sw
         self.kr = reach
         if observer is not None:
-            (alpha3, beta3, eta3, mu3, omega3, eps3, alpha4, beta4, eta4, mu4, omega4, eps4,
-             delta0, delta_d, psi0, rho, k0, k1, kappa, theta) = observer
-            # N3 of (11) and N4 of (12) have eq (7)'s form 2a r q + 2b f sig(q)^w with
-            # r = 1/(1+e^{-eta(|q|-eps)}), f = 1/(1+e^{mu(|q|-eps)}).
+            (alpha4, beta4, eta4, mu4, omega4, eps4, delta0, delta_d, psi0, rho, k0, k1, kappa, theta) = observer
+            # N4 of (12) has eq (7)'s form 2a r q + 2b f sig(q)^w with r = 1/(1+e^{-eta(|q|-eps)}),
+            # f = 1/(1+e^{mu(|q|-eps)}). (11)'s N3 cancels in varpi (module docstring): not needed.
             self.ko = (dt, 1.0 / dt,
-                       2.0 * alpha3, 2.0 * beta3, eta3, mu3, omega3, eta3 * eps3, mu3 * eps3,
                        2.0 * alpha4, 2.0 * beta4, eta4, mu4, omega4, eta4 * eps4, mu4 * eps4,
                        delta0, delta_d, psi0, rho * dt, 1.0 / k0, k1, kappa, theta, fal_gain(kappa, theta))
         self.literal = form == LITERAL
@@ -92,9 +99,9 @@ class NftsmAxis:
         if self.has_observer:
             self.delta_star, self.delta_hat, self.delta1, self.xi = self.init
         else:
-            self.delta_star, self.delta_hat, self.delta1, self.xi = self.k_sw, 0.0, 0.0, 0.0
-        self.v = 0.0          # estimate of x2, eq (11)
-        self.v_tilde = 0.0    # v - x2
+            # No observer: nothing is estimated (logged as NaN, never computed with).
+            self.delta_star, self.delta_hat, self.delta1, self.xi = self.k_sw, _NAN, 0.0, 0.0
+        self.x2_prev = 0.0    # the velocity of the previous period, for varpi
         self.varpi = 0.0
         self.primed = False
 
@@ -128,35 +135,21 @@ class NftsmAxis:
             k = self.k_sw
             return -xrdd + n + (self.lam * s + (k if s > 0.0 else (-k if s < 0.0 else 0.0)))       # (48)/(39)
         if not self.primed:
-            # v starts at the first measured velocity, so v_tilde(0) = 0.
-            self.v = xd
+            # (11)'s v starts at the first measured velocity (v_tilde(0) = 0): varpi needs one period.
+            self.x2_prev = xd
             self.primed = True
             dhat = self.delta_hat
         else:
-            (dt, inv_dt, a3, b3, e3, m3, w3, ce3, cm3, a4, b4, e4, m4, w4, ce4, cm4,
+            (dt, inv_dt, a4, b4, e4, m4, w4, ce4, cm4,
              delta0, delta_d, psi0, rho_dt, inv_k0, k1, kappa, theta, fal_lin) = self.ko
-            vt0 = self.v_tilde
             dhat = self.delta_hat
             dstar = self.delta_star
             xi = self.xi
-            a = vt0 if vt0 >= 0.0 else -vt0
-            if a > BIG:
-                a = BIG
-            z = m3 * a - cm3                      # the falling weight's exponent; stable form if > 0
-            if z <= 0.0:
-                f = 1.0 / (1.0 + exp(z))
-            else:
-                f = exp(-z)
-                f = f / (1.0 + f)
-            n3 = a3 * a / (1.0 + exp(ce3 - e3 * a)) + b3 * f * pw(a, w3)
-            if vt0 < 0.0:
-                n3 = -n3
-            v = self.v + dt * (nominal + dhat - n3)                                # (11)
-            vt = v - xd
             if self.literal:
-                w = self.varpi + (vt - vt0) + dt * n3                              # (12), integrated
+                w = self.varpi + dt * (nominal + dhat) - (xd - self.x2_prev)          # (11)-(12), integrated
             else:
-                w = (vt - vt0) * inv_dt + n3                                       # (14): Dhat - D
+                w = nominal + dhat - (xd - self.x2_prev) * inv_dt                   # (11)-(12), (14): Dhat - D
+            self.x2_prev = xd
             a = w if w >= 0.0 else -w
             if a > BIG:
                 a = BIG
@@ -198,8 +191,6 @@ class NftsmAxis:
             self.delta_star = dstar_new if dstar_new > 0.0 else 0.0
             dhat = dhat - dt * (n4 + dstar * sw)                                   # (12)
             self.delta_hat = dhat
-            self.v = v
-            self.v_tilde = vt
             self.varpi = w
         # (26), as fmath.reaching: exponents phi, phi above |s| = 1 and 1, lambda below (equal at 1).
         a2, b2, phi2, lam2 = self.kr
@@ -215,10 +206,11 @@ class NftsmAxis:
 
 class LinearAxis:
     """NFTSMC1 (38)/(47): s = x_e' + alpha x_e + beta sig(x_e)^omega, n = (alpha + beta omega
-    |x_e|^(omega-1)) x_e', R = Lambda s + (Delta* + nu) sgn(s). No observer: Delta_hat = 0."""
+    |x_e|^(omega-1)) x_e', R = Lambda s + (Delta* + nu) sgn(s). No observer: Delta_hat is NaN
+    (telemetry only: nothing estimated, and nothing computes with it)."""
 
     has_observer = False
-    delta_hat = 0.0
+    delta_hat = float("nan")
 
     def __init__(self, surface, lam, k_sw):
         self.alpha, self.beta, self.omega = surface
@@ -337,7 +329,8 @@ class ArmController:
     def reset(self):
         for i in range(self.n):
             self.axes[i].reset()
-            self.tau[i] = self.w[i] = self.nominal[i] = self.s[i] = self.delta_hat[i] = 0.0
+            self.tau[i] = self.w[i] = self.nominal[i] = self.s[i] = 0.0
+            self.delta_hat[i] = self.axes[i].delta_hat
             self.delta_star[i] = self.axes[i].delta_star
 
     def step(self, q, qd, qr, qrd, qrdd, m_hat, b_n):

@@ -76,7 +76,9 @@ def _exp_guard(owner: str, rate_name: str, rate: float, eps: float) -> None:
 @dataclass(frozen=True)
 class ProposedGains(_Gains):
     """Proposed law: surface (19), reaching law (26), observer (11)-(12), adaptive law (17)-(18),
-    and the initial states the paper leaves open (DESIGN.md 6.7). Defaults are Table 2 (maglev)."""
+    and the initial states the paper leaves open (DESIGN.md 6.7). Defaults are Table 2 (maglev).
+    The (11) gains alpha3..omega3 are validated and kept for the record, but reach no output: (11)'s
+    N3 term cancels in the observer's varpi (firmware_py/control.py)."""
 
     alpha1: float = 5.0
     beta1: float = 5.0
@@ -226,8 +228,8 @@ def axis_spec(law: str, gains: Any, dt: float) -> tuple:
     g = gains
     if law == control.PROPOSED:
         surface = (g.alpha1, g.beta1, g.eta1, g.mu1, g.omega1, epsilon_of(g.alpha1, g.beta1, g.omega1))
-        obs = (g.alpha3, g.beta3, g.eta3, g.mu3, g.omega3, epsilon_of(g.alpha3, g.beta3, g.omega3),
-               g.alpha4, g.beta4, g.eta4, g.mu4, g.omega4, epsilon_of(g.alpha4, g.beta4, g.omega4),
+        # (11)'s gains are not passed: its N3 term cancels in varpi (firmware_py/control.py).
+        obs = (g.alpha4, g.beta4, g.eta4, g.mu4, g.omega4, epsilon_of(g.alpha4, g.beta4, g.omega4),
                g.delta0, g.delta_d, g.psi0, g.rho, g.k0, g.k1, g.kappa, g.theta)
         form = control.LITERAL if g.observer_form == "literal" else control.PROOF
         return ("nftsm", (dt, surface, obs, form, (g.alpha2, g.beta2, g.phi2, g.lambda2), 0.0, 0.0,

@@ -75,15 +75,14 @@ def test_observer_sees_the_applied_voltage():
     u = c.step(0.026, 0.0, 0.015, 0.0, -100.0)
     assert c.u_d > UMAX**2 and u == UMAX and c.u_applied == UMAX
     ob = c.axis
-    v0 = ob.v
     c.step(0.026, 0.0, 0.015, 0.0, -100.0)
-    n3 = 0.0  # v_tilde was 0 after priming
-    assert ob.v == pytest.approx(v0 + 1e-3 * ((G - GH * UMAX**2 / 0.026**2) + TABLE2["proposed"].delta_hat0 - n3), rel=1e-12)
+    # varpi = nominal + Delta_hat - (x2_k - x2_{k-1})/dt with the applied 4.5 V and the same velocity.
+    assert ob.varpi == pytest.approx((G - GH * UMAX**2 / 0.026**2) + TABLE2["proposed"].delta_hat0, rel=1e-12)
     c2 = make_maglev_controller("proposed", 1e-3)
     c2.step(0.026, 0.0, 0.015, 0.0, 0.0)
     c2.u_applied = 1.0
     c2.step(0.026, 0.0, 0.015, 0.0, 0.0)
-    assert c2.axis.v == pytest.approx(v0 + 1e-3 * (G - GH * 1.0 / 0.026**2), rel=1e-12)
+    assert c2.axis.varpi == pytest.approx(G - GH * 1.0 / 0.026**2 + TABLE2["proposed"].delta_hat0, rel=1e-12)
 
 
 def test_negative_ud_gives_zero_volts():
@@ -177,3 +176,56 @@ def test_presets_are_the_papers_tables():
     assert (t2.alpha2, t2.beta2, t2.phi2, t2.lambda2, t2.delta_d, t2.k0) == (50.0, 10.0, 1.6, 0.8, 5.0, 0.8)
     assert (t1.alpha3, t1.omega3, t1.delta_d, t1.k0, t1.k1, t1.kappa) == (6.0, 0.7, 20.0, 0.4, 3.0, 0.9)
     assert (TABLE2["nftsmc1"].Lambda, TABLE1["nftsmc1"].Lambda, TABLE1["nftsmc2"].delta_star) == (50.0, 5.0, 13.0)
+
+
+@pytest.mark.parametrize("form", ["proof", "literal"])
+def test_eq11_gains_change_no_output_bit(form):
+    """(11)'s N3 cancels in varpi (firmware_py/control.py): other (11) gains, the same bits of u, u_d,
+    Delta_hat, Delta* and s over the golden trace's 4000 recorded positions (lift-off included)."""
+    import golden
+    from firmware_py.differentiator import FilteredDifference
+    from firmware_py.reference import Reference
+
+    h, _ = golden.load()
+    base = TABLE2["proposed"].replace(observer_form=form)
+    other = base.replace(alpha3=40.0, beta3=0.5, eta3=3.0, mu3=0.3, omega3=0.3)
+
+    def run(gains):
+        c = make_maglev_controller("proposed", golden.DT, gains=gains)
+        d, r = FilteredDifference(golden.DT, golden.CUTOFF_HZ), Reference(golden.CASE)
+        out = []
+        for k, x in enumerate(h.tolist()):
+            u = c.step(x, d.step(x), r.eval(k * golden.DT), r.rd, r.rdd)
+            out.append((u, c.u_d, c.delta_hat, c.delta_star, c.s))
+        return np.array(out)
+
+    a, b = run(base), run(other)
+    assert np.ptp(a[:, 2]) > 0.5                      # the observer moves: the comparison means something
+    assert a.tobytes() == b.tobytes()
+
+
+@pytest.mark.parametrize("law", ["nftsmc1", "nftsmc2"])
+def test_baselines_expose_no_estimate(law):
+    """The baselines have no observer: Delta_hat is NaN (so a log cannot mistake it for an estimate of
+    0), from construction, through steps and after reset, and u stays finite."""
+    c = make_maglev_controller(law, 1e-3)
+    assert math.isnan(c.delta_hat)
+    for k in range(20):
+        assert math.isfinite(c.step(0.026 - 1e-4 * k, -0.01, 0.015, 0.0, 0.0))
+        assert math.isnan(c.delta_hat)
+    c.reset()
+    assert math.isnan(c.delta_hat)
+    arm = make_arm_controller(law, 1e-3, n=3)
+    arm.step([0.1] * 3, [0.0] * 3, [0.0] * 3, [0.0] * 3, [0.0] * 3, [[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]], [0.0] * 3)
+    assert all(math.isnan(x) for x in arm.delta_hat) and all(math.isfinite(x) for x in arm.tau)
+
+
+@pytest.mark.parametrize("law", ["nftsmc1", "nftsmc2"])
+def test_baseline_logs_carry_nan_delta_hat(law):
+    """Through the ControlPeriod's log row: the Delta_hat column is NaN for a baseline, every row."""
+    from firmware_py.period import LOG_COLUMNS
+    from tools.experiment import run_controller
+
+    log = run_controller(law, case=1, duration=0.5, seed=0)
+    assert np.isnan(log[:, LOG_COLUMNS.index("Delta_hat")]).all()
+    assert np.isfinite(log[:, LOG_COLUMNS.index("u")]).all()

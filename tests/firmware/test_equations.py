@@ -88,13 +88,15 @@ def test_fal_18():
 @pytest.mark.parametrize("preset", [TABLE2["proposed"], TABLE1["proposed"]])
 def test_observer_update_11_12_17_18(preset):
     """One observer period from random states equals the numpy transcription of (11), (12), (17), (18)
-    discretised with explicit Euler and varpi = increment/dt + N3 (the proof form)."""
+    discretised with explicit Euler and varpi = increment/dt + N3 (the proof form), N3 included: the
+    step forms varpi without N3, which cancels (firmware_py/control.py), so they agree to rounding."""
     g = preset
     dt = 1e-3
     n = 300
     vt0 = RNG.normal(0, 1, n) * 10.0 ** RNG.uniform(-5, 1, n)
     v0 = RNG.normal(0, 0.1, n)
-    x2 = v0 - vt0 + RNG.normal(0, 1e-3, n)
+    x2_0 = v0 - vt0                                              # the previous period's velocity
+    x2 = x2_0 + RNG.normal(0, 1e-3, n)
     nominal = RNG.normal(0, 5, n)
     dhat = RNG.normal(0, 3, n)
     dstar = RNG.uniform(0, 5, n)
@@ -104,10 +106,11 @@ def test_observer_update_11_12_17_18(preset):
     for i in range(n):
         ob = make_axis("proposed", g, dt)
         ob.primed = True
-        ob.v, ob.v_tilde, ob.delta_hat, ob.delta_star, ob.xi, ob.delta1 = v0[i], vt0[i], dhat[i], dstar[i], xi[i], d1[i]
+        ob.x2_prev, ob.delta_hat, ob.delta_star, ob.xi, ob.delta1 = x2_0[i], dhat[i], dstar[i], xi[i], d1[i]
         ob.eval(0.0, x2[i], 0.0, 0.0, 0.0, nominal[i])
         got[i] = ob.delta_hat, ob.delta_star, ob.xi, ob.delta1, ob.varpi
     n3 = P.rate7(vt0, g.alpha3, g.beta3, g.eta3, g.mu3, g.omega3)
+    assert np.ptp(n3) > 1.0                                      # N3 is far from negligible here
     v1 = v0 + dt * (nominal + dhat - n3)                         # (11)
     vt1 = v1 - x2
     w = (vt1 - vt0) / dt + n3                                    # (12) first line, not integrated

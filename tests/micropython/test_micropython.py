@@ -64,7 +64,8 @@ def assert_same(got):
     _, traces = golden.load("portable")
     assert set(got) == set(traces)
     for name, ref in traces.items():
-        diff = np.any(got[name] != ref, axis=1)
+        # Bit patterns, not values: the baselines' Delta_hat is NaN, which no float comparison equals.
+        diff = np.any(got[name].view("<u8") != ref.view("<u8"), axis=1)
         assert not diff.any(), f"{name}: MicroPython differs from CPython first at step {int(np.argmax(diff))}"
 
 
