@@ -366,7 +366,8 @@ class Truth(NamedTuple):
     """The emulator's truth at a sample instant (beside the data path; for scoring only).
 
     u_applied is the voltage the plant received over the period that ended at t (after saturation);
-    delta_true = h''_true(t) - (g - Gamma_hat*u_applied^2/h^2), the true lumped uncertainty.
+    delta_true = the free-flight lumped uncertainty (Gamma_hat*u_applied^2 - Gamma*u_coil^2)/h^2 + d, the
+    stops' contact forces excluded (MaglevRig.truth).
     """
 
     t: float
@@ -550,14 +551,25 @@ class MaglevRig:
 
     @property
     def truth(self) -> Truth:
+        """The truth at the held sample's instant t.
+
+        delta_true is the lumped uncertainty of the free-flight model, the Delta the controllers'
+        nominal model h'' = g - Gamma_hat u^2/h^2 + Delta leaves out: Delta = (Gamma_hat u_applied^2 -
+        Gamma u_coil^2)/h^2 + d(t), i.e. (Gamma_hat - Gamma) u^2/h^2 + d without coil lag. The stops'
+        contact forces are excluded: they are not an uncertainty of (40) but a constraint (on the
+        stand the ball's true h'' is 0, which with the nominal g would read as Delta = -9.81 m/s^2 at
+        t = 0 and jump to the free-flight value at lift-off). So Delta_true is one definition from the
+        first period on, and continuous through lift-off.
+        """
         pl = self.plant
         p = pl.params
         t = self.t
         h = pl.h
         u = pl.u_applied
+        uc = pl.u_coil
         d = disturbance(self.case, t, pl.t_switch)
-        acc = pl.acceleration(t, h, pl.h_dot, pl.u_coil, d)
-        return Truth(t, h, pl.h_dot, acc - (p.g - p.gamma_nominal * u * u / (h * h)), u, d)
+        hf = h if h > p.h_min else p.h_min        # as MaglevPlant.acceleration
+        return Truth(t, h, pl.h_dot, (p.gamma_nominal * u * u - p.gamma * uc * uc) / (hf * hf) + d, u, d)
 
 
 def _seed(seed) -> int:

@@ -2,6 +2,7 @@
 import dataclasses
 import math
 
+import numpy as np
 import pytest
 
 from hil.maglev import MaglevPlant, MaglevRig, PlantParams, SensorParams, disturbance
@@ -274,11 +275,33 @@ def test_delta_true_after_a_real_step_uses_the_applied_voltage():
         (GAMMA_HAT - GAMMA) * 4.5 ** 2 / tr.h ** 2 + 2.0 * math.sin(math.pi * 1e-3 / 5.0), rel=1e-9)
 
 
-def test_delta_true_on_the_stand_includes_the_contact_force():
-    # Resting on the stand the true acceleration is 0, so Delta_true = -(g - Gamma_hat u^2/h^2).
+def test_delta_true_on_the_stand_excludes_the_contact_force():
+    """Resting on the stand the true h'' is 0 (contact), but Delta_true is the free-flight uncertainty,
+    the same definition as in flight: no -g at t = 0."""
     rig = MaglevRig(case=0)
+    assert rig.truth.delta_true == 0.0                          # 0 V, no disturbance: nothing uncertain
     rig.step(1.0)
-    assert rig.truth.delta_true == pytest.approx(-(G - GAMMA_HAT * 1.0 / 0.026 ** 2))
+    assert rig.plant.h == 0.026 and rig.plant.h_dot == 0.0      # still resting: 1 V does not lift it
+    assert rig.truth.delta_true == pytest.approx((GAMMA_HAT - GAMMA) * 1.0 / 0.026 ** 2, rel=1e-12)
+
+
+def test_delta_true_with_coil_lag_uses_the_effective_voltage():
+    rig = MaglevRig(PlantParams(h0=0.015, coil_tau=0.01), case=0)
+    rig.step(3.0)
+    pl = rig.plant
+    assert 0.0 < pl.u_coil < 3.0
+    assert rig.truth.delta_true == pytest.approx((GAMMA_HAT * 9.0 - GAMMA * pl.u_coil ** 2) / pl.h ** 2, rel=1e-12)
+
+
+def test_delta_true_is_continuous_through_lift_off_in_a_closed_loop_run():
+    """The proposed controller lifts the ball off the stand within the first 0.2 s; the logged
+    Delta_true never jumps by anything like g from one period to the next."""
+    from firmware_py.period import LOG_COLUMNS
+    from tools.experiment import run_controller
+    log = run_controller("proposed", case=1, duration=0.5, seed=0)
+    h, dt = log[:, LOG_COLUMNS.index("h_true")], log[:, LOG_COLUMNS.index("Delta_true")]
+    assert h[0] == 0.026 and h[-1] < 0.02                        # it did lift off
+    assert np.abs(dt[0]) < 0.1 and np.max(np.abs(np.diff(dt))) < 1.0
 
 
 # ---------------------------------------------------------------------------------- parameters
