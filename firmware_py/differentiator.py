@@ -1,27 +1,37 @@
-"""Velocity from quantised position (DESIGN.md 6.8): the rig measures h only.
+"""Velocity from quantised position: the rig measures h only.
 
-Two candidates, same interface (``step(h)`` returns the velocity estimate and leaves the filtered
-position in ``h`` and the velocity in ``v``):
+Three estimators, one interface: ``step(h)`` returns the velocity estimate (the first call primes the
+state and returns 0.0), ``reset()`` forgets the past, ``spec`` is the canonical text that builds the
+same object again with ``make_estimator(spec, dt)``.
 
-* ``FilteredDifference``: a critically damped second-order low-pass whose internal rate state is the
-  velocity, i.e. the backward difference seen through that filter. Discretised exactly with the
-  newest sample held over the period just ended (no added delay), so it is stable for any bandwidth;
-  the price is a velocity scale error on ramps of about wT/48 (0.52 % at 40 Hz and 1 ms, measured
-  in tests/experiment/test_differentiator_choice.py). A first-order-hold discretisation removes that
-  bias but adds half a sample of lag, which cost the baselines 25 % more tracking error in the
-  closed loop. Linear: quantisation steps become small smooth ramps.
-* ``Levant``: Levant's robust exact differentiator (2nd order), explicit Euler at dt. Exact for
-  noise-free signals with |h'''| <= L, but its relay terms turn every 12 um quantisation step into a
-  velocity burst whose size grows with L.
+* ``FilteredDifference`` (``svf:HZ``): a critically damped second-order state-variable filter whose
+  rate state is the velocity, i.e. the backward difference seen through that low-pass. Discretised
+  exactly with the newest sample held over the period just ended (no added delay), so it is stable
+  for any bandwidth; the price is a velocity scale error on ramps of about wT/48 (0.52 % at 40 Hz and
+  1 ms). A first-order-hold discretisation removes that bias but adds half a sample of lag. Linear:
+  quantisation steps become small smooth ramps.
+* ``FirstOrderDifference`` (``fo:TAUms`` or ``fo:SECONDS``): the backward difference through a
+  first-order low-pass of time constant tau, discretised exactly for a difference held over the
+  period. One state, the cheapest; it passes more quantisation noise at a given lag than the SVF.
+* ``Levant`` (``levant:L``): Levant's robust exact differentiator (2nd order), explicit Euler at dt.
+  Exact for noise-free signals with |h'''| <= L, but its relay terms turn every 12 um quantisation
+  step into a velocity burst whose size grows with L.
 
-The choice (``FilteredDifference`` at 40 Hz) was made by measurement in the closed loop on the rig's
-12-bit, 2 mV-noise sensor: ``maglev bench`` prints each candidate's tracking error and chattering
-(``differentiator_closed_loop``), and tests/experiment/test_differentiator_choice.py holds it.
+Which estimator each controller runs with is chosen by one procedure applied to every controller
+alike (tools/estimators.py, ``maglev estimators scan``), not here.
 """
 import math
 
 from firmware_py.libm import exp as _exp
 from firmware_py.libm import pw
+
+VALID_FORMS = "svf:HZ (e.g. svf:40), fo:TAUms or fo:SECONDS (e.g. fo:5ms, fo:0.005), levant:L (e.g. levant:100)"
+
+
+def _num_text(x):
+    """Shortest of %g and repr that reads back to the same double (MicroPython has no shortest repr)."""
+    s = "%g" % x
+    return s if float(s) == x else repr(x)
 
 
 class FilteredDifference:
@@ -40,6 +50,7 @@ class FilteredDifference:
         self.g2 = -self.f21
         self.dt = dt
         self.cutoff_hz = cutoff_hz
+        self.spec = "svf:" + _num_text(cutoff_hz)
         self.h = 0.0
         self.v = 0.0
         self.primed = False
@@ -60,6 +71,38 @@ class FilteredDifference:
         return self.v
 
 
+class FirstOrderDifference:
+    """v' = ((h_k - h_{k-1})/dt - v)/tau with the difference held over the period:
+    v_k = a v_{k-1} + (1 - a)(h_k - h_{k-1})/dt, a = e^{-dt/tau}."""
+
+    def __init__(self, dt, tau):
+        if not (dt > 0.0 and tau > 0.0):
+            raise ValueError("FirstOrderDifference needs dt > 0 and tau > 0, got dt=%r tau=%r" % (dt, tau))
+        self.a = _exp(-dt / tau)
+        self.b = (1.0 - self.a) / dt
+        self.dt = dt
+        self.tau = tau
+        ms = tau * 1000.0
+        self.spec = "fo:" + (_num_text(ms) + "ms" if float(_num_text(ms)) / 1000.0 == tau else _num_text(tau))
+        self.h = 0.0
+        self.v = 0.0
+        self.primed = False
+
+    def reset(self):
+        self.h = self.v = 0.0
+        self.primed = False
+
+    def step(self, h):
+        if not self.primed:
+            self.h = h
+            self.v = 0.0
+            self.primed = True
+            return 0.0
+        self.v = self.a * self.v + self.b * (h - self.h)
+        self.h = h
+        return self.v
+
+
 class Levant:
     """z0' = -2 L^(1/3) |z0-h|^(2/3) sgn + z1, z1' = -1.5 L^(1/2) |z1-z0'|^(1/2) sgn + z2,
     z2' = -1.1 L sgn(z2 - z1') (Levant 2003, second order)."""
@@ -69,6 +112,7 @@ class Levant:
             raise ValueError("Levant needs dt > 0 and L > 0, got dt=%r L=%r" % (dt, L))
         self.dt = dt
         self.L = L
+        self.spec = "levant:" + _num_text(L)
         self.k0 = 2.0 * pw(L, 1.0 / 3.0)
         self.k1 = 1.5 * pw(L, 0.5)
         self.k2 = 1.1 * L
@@ -98,3 +142,45 @@ class Levant:
         self.v += dt * d1
         self.a += dt * d2
         return self.v
+
+
+def _bad(spec, why):
+    return ValueError("velocity estimator %r: %s; valid forms: %s" % (spec, why, VALID_FORMS))
+
+
+def _positive(spec, text):
+    try:
+        x = float(text)
+    except ValueError:
+        raise _bad(spec, "%r is not a number" % (text,))
+    if not (x > 0.0 and x - x == 0.0):     # x - x is NaN for inf and NaN
+        raise _bad(spec, "the parameter must be a positive finite number, got %r" % (text,))
+    return x
+
+
+def make_estimator(spec, dt):
+    """The estimator a spec names, for period ``dt`` (s). Case and surrounding spaces are ignored."""
+    if not isinstance(spec, str):
+        raise _bad(spec, "a spec is a string")
+    parts = spec.strip().lower().split(":")
+    if len(parts) != 2 or not parts[1]:
+        raise _bad(spec, "expected KIND:PARAMETER")
+    kind, arg = parts[0].strip(), parts[1].strip()
+    if kind == "svf":
+        return FilteredDifference(dt, _positive(spec, arg))
+    if kind == "fo":
+        if arg.endswith("ms"):
+            return FirstOrderDifference(dt, _positive(spec, arg[:-2]) / 1000.0)
+        return FirstOrderDifference(dt, _positive(spec, arg[:-1] if arg.endswith("s") else arg))
+    if kind == "levant":
+        return Levant(dt, _positive(spec, arg))
+    raise _bad(spec, "unknown kind %r" % (kind,))
+
+
+def spec_of(estimator):
+    """The canonical spec of an estimator made here (what metrics record)."""
+    try:
+        return estimator.spec
+    except AttributeError:
+        raise ValueError("%s is not one of firmware_py.differentiator's estimators (no spec); valid forms: %s"
+                         % (type(estimator).__name__, VALID_FORMS))

@@ -4,8 +4,9 @@ Every timing is a median over repeated loops, and every comparison is a ratio wi
 machine is shared and noisy). Keys:
 
 * ``controller_step_us``: per controller, one ``step()`` (observer + surface + law), fed the golden
-  trace's recorded positions with the differentiator and reference precomputed;
-* ``period_us``: per controller, the whole firmware period (differentiator + reference + step);
+  trace's recorded positions with the velocity (svf:40, as the golden trace) and reference precomputed;
+* ``period_us``: per controller, the whole firmware period (its own velocity estimator,
+  tools.estimators.DEFAULT_ESTIMATORS, + reference + step);
 * ``simple_pid_step_us``: simple-pid's ``PID.__call__(x, dt=dt)`` (its fixed-rate form, like ours:
   the period is given, not read from a clock) on the same samples in the same run, and
   ``step_ratio_vs_simple_pid`` per controller (goal for the proposed law: <= 2.5);
@@ -15,7 +16,8 @@ machine is shared and noisy). Keys:
   (budget 1.5 us each);
 * ``experiment_realtime_factor``: simulated seconds per wall second of one controller (proposed) on
   sim://maglev at dt = 1 ms, full ControlPeriod with logging, the median of five runs (goal >= 50);
-* ``differentiator_closed_loop``: the velocity candidates in the proposed controller's loop;
+* ``estimator_step_us``: per velocity estimator spec (the defaults and the common one), one ``step(h)``.
+  Which estimator each controller gets is chosen in the closed loop by ``maglev estimators scan``;
 * ``link_rtt_us``: round trips over the HIL links (tools.hil_cmd.bench_link), when available.
 """
 from __future__ import annotations
@@ -28,9 +30,10 @@ from pathlib import Path
 
 
 from firmware_py import control, libm
-from firmware_py.differentiator import FilteredDifference, Levant
+from firmware_py.differentiator import make_estimator
 from firmware_py.params import make_maglev_controller
 from firmware_py.reference import Reference
+from tools.estimators import COMMON_ESTIMATOR, DEFAULT_ESTIMATORS
 
 DT = 1e-3
 
@@ -51,7 +54,7 @@ def _samples(n=4000, seed=0):
 
 
 def _inputs(hs):
-    d, r = FilteredDifference(DT), Reference(1)
+    d, r = make_estimator("svf:40", DT), Reference(1)
     rows = []
     for k, h in enumerate(hs):
         hd = d.step(h)
@@ -86,7 +89,7 @@ def bench_steps(repeats=15):
 
     def run_period(law):
         c = make_maglev_controller(law, DT)
-        d, r = FilteredDifference(DT), Reference(1)
+        d, r = make_estimator(DEFAULT_ESTIMATORS[law], DT), Reference(1)
         step, dstep, reval = c.step, d.step, r.eval
         k = 0
         for h in hs:
@@ -94,10 +97,18 @@ def bench_steps(repeats=15):
             step(h, dstep(h), hr, r.rd, r.rdd)
             k += 1
 
+    def run_estimator(spec):
+        step = make_estimator(spec, DT).step
+        for h in hs:
+            step(h)
+
+    specs = sorted(set(DEFAULT_ESTIMATORS.values()) | {COMMON_ESTIMATOR})
     jobs = {"pid_dt": run_pid_dt, "pid_clock": run_pid_clock}
     for law in control.LAWS:
         jobs["step:" + law] = lambda law=law: run_step(law)
         jobs["period:" + law] = lambda law=law: run_period(law)
+    for spec in specs:
+        jobs["estimator:" + spec] = lambda spec=spec: run_estimator(spec)
     # Round-robin: every figure sees the same machine load; each is the median of its loops.
     times = {k: [] for k in jobs}
     for fn in jobs.values():
@@ -111,7 +122,8 @@ def bench_steps(repeats=15):
     out = {"controller_step_us": {law: us["step:" + law] for law in control.LAWS},
            "period_us": {law: us["period:" + law] for law in control.LAWS},
            "simple_pid_step_us": us["pid_dt"],
-           "simple_pid_clock_step_us": us["pid_clock"]}
+           "simple_pid_clock_step_us": us["pid_clock"],
+           "estimator_step_us": {spec: us["estimator:" + spec] for spec in specs}}
     out["step_ratio_vs_simple_pid"] = {law: out["controller_step_us"][law] / us["pid_dt"] for law in control.LAWS}
     out["step_ratio_vs_simple_pid_clock"] = {law: out["controller_step_us"][law] / us["pid_clock"]
                                              for law in control.LAWS}
@@ -158,32 +170,6 @@ def bench_realtime(seconds=10.0, repeats=5):
             "experiment_simulated_s": seconds, "experiment_runs": repeats}
 
 
-CANDIDATES = {
-    "filtered_difference_20hz": lambda: FilteredDifference(DT, 20.0),
-    "filtered_difference_40hz": lambda: FilteredDifference(DT, 40.0),
-    "filtered_difference_80hz": lambda: FilteredDifference(DT, 80.0),
-    "levant_L10": lambda: Levant(DT, 10.0),
-    "levant_L100": lambda: Levant(DT, 100.0),
-    "levant_L1000": lambda: Levant(DT, 1000.0),
-}
-
-
-def differentiator_comparison(seconds=24.0, seed=0):
-    """Each candidate in the loop of the proposed controller on sim://maglev (case 1, the rig's 12-bit,
-    2 mV-noise sensor), through lift-off and into stage 2: tracking RMS over [2, 20) and [22, end) s
-    and chattering. The velocity estimate cannot be scored against the truth in the log, so the
-    closed loop it produces is the measure (DESIGN.md 6.8)."""
-    from tools.experiment import compute_metrics, run_controller
-    out = {}
-    for name, make in CANDIDATES.items():
-        log = run_controller("proposed", case=1, duration=seconds, dt=DT, seed=seed, differentiator=make())
-        m = compute_metrics("proposed", log, 40.0)   # paper windows, clipped by the shorter run
-        out[name] = {"rms_error_m_stage1": m["rms_error_m"]["stage1"], "rms_error_m_stage2": m["rms_error_m"]["stage2"],
-                     "max_error_m_stage2": m["max_error_m"]["stage2"], "chattering_v_per_s": m["chattering_v_per_s"],
-                     "convergence_time_s": m["convergence_time_s"]}
-    return out
-
-
 def bench_links():
     try:
         from tools.hil_cmd import bench_link
@@ -197,7 +183,6 @@ def run_all(repeats=15, link=True, realtime_seconds=10.0):
     res.update(bench_steps(repeats))
     res.update(bench_driver(repeats))
     res.update(bench_realtime(realtime_seconds))
-    res["differentiator_closed_loop"] = differentiator_comparison()
     if link:
         res["link_rtt_us"] = bench_links()
     return res

@@ -26,6 +26,8 @@ SUBCOMMANDS = {
     "check": ("tools.check", "open a DAQ, read the configured channels (volts and metres), write 0 V"),
     "robot": ("tools.robot", "run the 3-DOF manipulator simulation (paper Section IV.A)"),
     "bench": ("tools.bench", "benchmark the controller step, the experiment and the links; write JSON"),
+    "estimators": ("tools.estimators", "choose each controller's velocity estimator by one procedure (maglev estimators scan)"),
+    "plot": ("tools.plot", "redraw a finished experiment's figures from its CSV logs and metrics.json"),
 }
 
 

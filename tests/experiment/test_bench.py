@@ -15,5 +15,7 @@ def test_bench_writes_the_documented_keys(tmp_path, capsys):
     r = res["step_ratio_vs_simple_pid"]["proposed"]
     assert abs(r - res["controller_step_us"]["proposed"] / res["simple_pid_step_us"]) < 1e-12
     assert set(res["driver_call_us"]) == {"read_ai", "write_ao_aux"} and min(res["driver_call_us"].values()) > 0
-    assert set(res["differentiator_closed_loop"]) >= {"filtered_difference_40hz", "levant_L100"}
+    from tools.estimators import COMMON_ESTIMATOR, DEFAULT_ESTIMATORS
+    assert set(res["estimator_step_us"]) == set(DEFAULT_ESTIMATORS.values()) | {COMMON_ESTIMATOR}
+    assert min(res["estimator_step_us"].values()) > 0
     assert "x simple-pid" in capsys.readouterr().out

@@ -72,9 +72,9 @@ def test_paper_claims_on_the_default_rig(full_runs, case):
     # It beats both baselines on stage-2 RMS error and on chattering.
     assert p["rms_error_m"]["stage2"] < min(b1["rms_error_m"]["stage2"], b2["rms_error_m"]["stage2"])
     assert p["chattering_v_per_s"] < min(b1["chattering_v_per_s"], b2["chattering_v_per_s"])
-    # The paper's orders of magnitude: proposed 1e-5..1e-4 m, baselines 1e-4..1e-3 m.
+    # The proposed law within the paper's order of magnitude (1e-5..1e-4 m). The baselines' band is not
+    # held: where they land depends on the velocity estimator they get (docs/estimators.md).
     assert 1e-6 < p["rms_error_m"]["stage2"] < 1e-4
-    assert all(1e-4 < b["rms_error_m"]["stage2"] < 1e-3 for b in (b1, b2))
 
 
 @pytest.mark.parametrize("case", [1, 2])
