@@ -24,7 +24,6 @@ from hil.arm import ArmModel, ArmParams, ArmPlant, inverse_kinematics, lumped_un
 
 LAWS = ("proposed", "nftsmc1", "nftsmc2")
 LABELS = {"proposed": "Proposed", "nftsmc1": "NFTSMC1 (38)", "nftsmc2": "NFTSMC2 (39)"}
-COLORS = {"proposed": "tab:red", "nftsmc1": "tab:blue", "nftsmc2": "tab:green"}
 CONVERGED_M = 1e-3  # all three Cartesian errors below 1 mm
 WINDOW_S = 1.0
 
@@ -146,82 +145,6 @@ def write_csv(path: str, log: dict) -> None:
         np.savetxt(f, data, fmt="%.10g", delimiter=",")
 
 
-def plot_all(out: str, logs: dict) -> list:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    files = []
-    # the proposed law's smooth curves would vanish under the baselines' chattering: draw it last
-    logs = dict(sorted(logs.items(), key=lambda kv: kv[0] == "proposed"))
-
-    def save(fig, name):
-        fig.tight_layout()
-        path = os.path.join(out, name)
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        files.append(path)
-
-    def per_joint(name, key, ylabel, title, truth=None):
-        fig, axs = plt.subplots(3, 1, figsize=(8, 7.5), sharex=True)
-        for i, ax in enumerate(axs):
-            if truth is not None:
-                ax.plot(truth["t"], truth["delta_true"][:, i], color="k", lw=1.6, label="true (proposed run)")
-            for law, log in logs.items():
-                if key in ("delta_hat", "delta_star") and law != "proposed":
-                    continue
-                ax.plot(log["t"], log[key][:, i], color=COLORS[law], lw=0.9,
-                        ls="--" if truth is not None else "-", label=LABELS[law])
-            ax.set_ylabel(f"joint {i + 1}\n{ylabel}")
-            ax.grid(True, alpha=0.3)
-        axs[0].legend(loc="upper right", fontsize=8)
-        axs[0].set_title(title)
-        axs[-1].set_xlabel("t [s]")
-        save(fig, name)
-
-    prop = logs.get("proposed")
-    if prop is not None:
-        per_joint("fig3_lumped_uncertainty.png", "delta_hat", "Delta [rad/s^2]",
-                  "Lumped uncertainty (34): true and estimated by the FTDO (Fig. 3)", truth=prop)
-
-    fig = plt.figure(figsize=(7.5, 6.5))
-    ax = fig.add_subplot(projection="3d")
-    ref = next(iter(logs.values()))["p_ref"]
-    ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], color="k", lw=2.0, label="reference (37)")
-    for law, log in logs.items():
-        ax.plot(log["p"][:, 0], log["p"][:, 1], log["p"][:, 2], color=COLORS[law], lw=0.9, ls="--",
-                label=LABELS[law])
-    ax.set_xlabel("X [m]")
-    ax.set_ylabel("Y [m]")
-    ax.set_zlabel("Z [m]")
-    ax.set_title("End-effector path (Fig. 4)")
-    ax.legend(fontsize=8)
-    save(fig, "fig4_path_3d.png")
-
-    for i, (axis, num) in enumerate((("X", 5), ("Y", 6), ("Z", 7))):
-        fig, axs = plt.subplots(2, 1, figsize=(8, 6))
-        for law, log in logs.items():
-            t, e = log["t"], log["e"][:, i] * 1e3
-            axs[0].plot(t, e, color=COLORS[law], lw=0.9, label=LABELS[law])
-            w = t >= window_start(t[-1])
-            axs[1].plot(t[w], e[w], color=COLORS[law], lw=0.9, label=LABELS[law])
-        axs[0].set_title(f"End-effector error along {axis} (Fig. {num})")
-        axs[1].set_title(f"from t = {window_start(next(iter(logs.values()))['t'][-1]):g} s (zoom)")
-        for ax in axs:
-            ax.set_ylabel(f"e_{axis.lower()} [mm]")
-            ax.set_xlabel("t [s]")
-            ax.grid(True, alpha=0.3)
-        axs[0].legend(loc="upper right", fontsize=8)
-        save(fig, f"fig{num}_error_{axis.lower()}.png")
-
-    per_joint("fig8_torques.png", "tau", "tau [N m]", "Joint torques (Fig. 8)")
-    if prop is not None:
-        per_joint("fig9_delta_star.png", "delta_star", "Delta* [rad/s^3]",
-                  "Adaptive gain Delta*(t) of (17) (Fig. 9)")
-    return files
-
-
 def _fmt(v, scale=1.0, digits=3):
     return "-" if v is None else f"{v * scale:.{digits}f}"
 
@@ -294,7 +217,8 @@ def main(args) -> int:
         json.dump(result, f, indent=2)
         f.write("\n")
     if not args.no_figures:
-        plot_all(args.out, logs)
+        from tools.figures import plot_robot
+        plot_robot(args.out, logs, window_start=window_start(args.duration))
     print(table(result))
     print(f"total {time.perf_counter() - t_start:.2f} s wall; wrote {args.out}")
     return 0
