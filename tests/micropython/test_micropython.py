@@ -4,6 +4,7 @@ MicroPython's own libm differs from glibc by an ulp now and then, measured below
 import ast
 import base64
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -188,3 +189,33 @@ def test_executive_schedules_identically_under_micropython(node):
     skip, catch = (line.split() for line in cp)
     assert int(skip[1]) < 60 and int(catch[1]) == 60     # skip dropped slots; catchup ran them all
     assert 0 < int(skip[2]) < 60 and 0 < int(catch[2]) < 60
+
+
+def test_estimator_specs_under_micropython_like_cpython(node):
+    """firmware_py.differentiator's grammar on a target: the same objects, canonical specs, refusals
+    and (portable libm) the same velocity bits as CPython with MAGLEV_LIBM=portable."""
+    code = """
+import struct, binascii
+from firmware_py.differentiator import make_estimator, spec_of
+out = []
+for spec in ("svf:40", "SVF:120.0", "fo:5ms", "fo:0.003", "levant:100"):
+    d = make_estimator(spec, 0.001)
+    bits = bytearray(8 * 200)
+    for k in range(200):
+        struct.pack_into("<d", bits, 8 * k, d.step(0.02 + 1e-4 * k * k * 0.001))
+    out.append(spec_of(d) + " " + binascii.hexlify(bits).decode())
+for bad in ("svf:x", "svf:-1", "kalman:3", "svf"):
+    try:
+        make_estimator(bad, 0.001)
+        out.append("accepted " + bad)
+    except ValueError as e:
+        out.append("refused " + str("valid forms" in str(e) and repr(bad) in str(e)))
+print(chr(10).join(out))
+"""
+    mp = run_mp(node, source_files(), code).strip().splitlines()
+    env = dict(os.environ, MAGLEV_LIBM="portable")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, env=env, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert mp == r.stdout.strip().splitlines()
+    assert [line.split(" ")[0] for line in mp[:5]] == ["svf:40", "svf:120", "fo:5ms", "fo:3ms", "levant:100"]
+    assert mp[5:] == ["refused True"] * 4
