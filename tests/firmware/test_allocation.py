@@ -11,7 +11,7 @@ import tracemalloc
 import pytest
 
 import golden
-from firmware_py.differentiator import FilteredDifference
+from firmware_py.differentiator import FilteredDifference, make_estimator
 from firmware_py.params import make_arm_controller, make_maglev_controller
 from firmware_py.period import ControlPeriod, LogRing
 from firmware_py.reference import Reference
@@ -70,6 +70,20 @@ def test_maglev_step_allocates_nothing(law):
     before, after, grown = measure(loop)
     assert after == before, f"gc counts {before} -> {after}"
     assert grown < 1024, f"traced memory grew by {grown} bytes over {N} steps"
+
+
+@pytest.mark.parametrize("spec", ["svf:40", "fo:5ms", "levant:100"])
+def test_estimator_step_allocates_nothing(spec):
+    hs = inputs()
+    d = make_estimator(spec, 1e-3)
+    m = len(hs)
+
+    def loop(n):
+        for k in range(n):
+            d.step(hs[k % m])
+
+    before, after, grown = measure(loop)
+    assert after == before and grown < 1024
 
 
 @pytest.mark.parametrize("law", ["proposed", "nftsmc1", "nftsmc2"])
