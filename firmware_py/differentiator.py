@@ -34,7 +34,21 @@ def _num_text(x):
     return s if float(s) == x else repr(x)
 
 
-class FilteredDifference:
+class _Estimator:
+    """State shared by the estimators: the last filtered position h and velocity v; the first sample
+    only primes them (no difference exists yet)."""
+
+    def reset(self):
+        self.h = self.v = 0.0
+        self.primed = False
+
+    def _prime(self, h):
+        self.h = h
+        self.primed = True
+        return 0.0
+
+
+class FilteredDifference(_Estimator):
     def __init__(self, dt, cutoff_hz=40.0):
         if not (dt > 0.0 and cutoff_hz > 0.0):
             raise ValueError("FilteredDifference needs dt > 0 and cutoff_hz > 0, got dt=%r cutoff_hz=%r" % (dt, cutoff_hz))
@@ -51,27 +65,18 @@ class FilteredDifference:
         self.dt = dt
         self.cutoff_hz = cutoff_hz
         self.spec = "svf:" + _num_text(cutoff_hz)
-        self.h = 0.0
-        self.v = 0.0
-        self.primed = False
-
-    def reset(self):
-        self.h = self.v = 0.0
-        self.primed = False
+        self.reset()
 
     def step(self, h):
         if not self.primed:
-            self.h = h
-            self.v = 0.0
-            self.primed = True
-            return 0.0
+            return self._prime(h)
         x1, x2 = self.h, self.v
         self.h = self.f11 * x1 + self.f12 * x2 + self.g1 * h
         self.v = self.f21 * x1 + self.f22 * x2 + self.g2 * h
         return self.v
 
 
-class FirstOrderDifference:
+class FirstOrderDifference(_Estimator):
     """v' = ((h_k - h_{k-1})/dt - v)/tau with the difference held over the period:
     v_k = a v_{k-1} + (1 - a)(h_k - h_{k-1})/dt, a = e^{-dt/tau}."""
 
@@ -84,26 +89,17 @@ class FirstOrderDifference:
         self.tau = tau
         ms = tau * 1000.0
         self.spec = "fo:" + (_num_text(ms) + "ms" if float(_num_text(ms)) / 1000.0 == tau else _num_text(tau))
-        self.h = 0.0
-        self.v = 0.0
-        self.primed = False
-
-    def reset(self):
-        self.h = self.v = 0.0
-        self.primed = False
+        self.reset()
 
     def step(self, h):
         if not self.primed:
-            self.h = h
-            self.v = 0.0
-            self.primed = True
-            return 0.0
+            return self._prime(h)
         self.v = self.a * self.v + self.b * (h - self.h)
         self.h = h
         return self.v
 
 
-class Levant:
+class Levant(_Estimator):
     """z0' = -2 L^(1/3) |z0-h|^(2/3) sgn + z1, z1' = -1.5 L^(1/2) |z1-z0'|^(1/2) sgn + z2,
     z2' = -1.1 L sgn(z2 - z1') (Levant 2003, second order)."""
 
@@ -116,19 +112,15 @@ class Levant:
         self.k0 = 2.0 * pw(L, 1.0 / 3.0)
         self.k1 = 1.5 * pw(L, 0.5)
         self.k2 = 1.1 * L
-        self.h = self.v = self.a = 0.0
-        self.primed = False
+        self.reset()
 
     def reset(self):
-        self.h = self.v = self.a = 0.0
-        self.primed = False
+        self.a = 0.0
+        _Estimator.reset(self)
 
     def step(self, h):
         if not self.primed:
-            self.h = h
-            self.v = self.a = 0.0
-            self.primed = True
-            return 0.0
+            return self._prime(h)
         e0 = self.h - h
         ae0 = e0 if e0 >= 0.0 else -e0
         d0 = -self.k0 * pw(ae0, 2.0 / 3.0) * (1.0 if e0 > 0.0 else (-1.0 if e0 < 0.0 else 0.0)) + self.v
