@@ -146,7 +146,8 @@ def select(summary: dict, candidates) -> tuple[dict, str, dict]:
     best = {law: summary[law][per[law]]["score"] for law in summary}
     crit = {}
     for c in candidates:
-        ratios = [summary[law][c]["score"] / best[law] if best[law] > 0 else math.inf for law in summary]
+        # A controller that lost the ball under every candidate (best = inf) makes every candidate inf.
+        ratios = [summary[law][c]["score"] / best[law] if 0 < best[law] < math.inf else math.inf for law in summary]
         crit[c] = sum(ratios) / len(ratios)
     common = min(candidates, key=lambda c: (crit[c], candidates.index(c)))
     return per, common, crit
