@@ -8,7 +8,7 @@ Procedure (docs/estimators.md says the same, with the results):
    firmware_py.differentiator's grammar.
 2. Runs: for every controller and candidate, the full experiment (tools.experiment.run_controller,
    lockstep sim://maglev, default rig, Table 2 gains, dt = 1 ms, 40 s) for case 1 and case 2 and
-   sensor-noise seeds 0, 1 and 2: six runs, scored by tools.experiment.compute_metrics.
+   sensor-noise seeds 0, 1 and 2: six runs, scored by tools.metrics.compute_metrics.
 3. Score: the mean over those six runs of the stage-2 RMS tracking error (window [22, 40] s). A run
    that aborts (safety trip: the ball is lost) scores infinity.
 4. Per-controller choice: the candidate of lowest score; ties go to the earlier candidate in the
@@ -115,14 +115,15 @@ def _law(x: str) -> str:
 
 def run_one(law: str, spec: str, case: int, seed: int, duration: float = DURATION, dt: float = DT) -> dict:
     """One full run of ``law`` with the estimator ``spec``; the metrics the procedure uses."""
-    from tools.experiment import RunAborted, compute_metrics, run_controller
+    from tools.experiment import RunAborted, run_controller
+    from tools.metrics import compute_metrics
     try:
         log = run_controller(law, case=case, duration=duration, dt=dt, seed=seed,
                              differentiator=make_estimator(spec, dt))
     except RunAborted as exc:
         return {"aborted": str(exc), "rms_stage1_m": None, "rms_stage2_m": None, "chattering_v_per_s": None,
                 "convergence_time_s": None}
-    m = compute_metrics(law, log, duration)
+    m = compute_metrics(law, log, case, dt)
     return {"aborted": None, "rms_stage1_m": m["rms_error_m"]["stage1"], "rms_stage2_m": m["rms_error_m"]["stage2"],
             "chattering_v_per_s": m["chattering_v_per_s"], "convergence_time_s": m["convergence_time_s"]}
 
@@ -266,6 +267,11 @@ def main(args):
     if not (math.isfinite(args.duration) and args.duration > 0):
         raise UsageError(f"--duration {args.duration}: must be a positive number of seconds")
     cases = _list(args.cases, _case, "cases")
+    from tools.metrics import SETTLE_S, onset, windows
+    short = [c for c in cases if windows(c, args.duration)["stage2"] is None]
+    if short:
+        raise UsageError(f"--duration {args.duration:g}: the scan scores stage 2, which starts {SETTLE_S:g} s after "
+                         f"the disturbance onset ({onset(short[0]):g} s in case {short[0]}); give a longer --duration")
     seeds = _list(args.seeds, _seed, "seeds")
     candidates = _list(args.candidates, canonical, "candidates")
     laws = _list(args.controllers, _law, "controllers")

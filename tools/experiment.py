@@ -18,18 +18,17 @@ import numpy as np
 
 import drivers
 from firmware_py import control
-from firmware_py.differentiator import FilteredDifference
+from firmware_py.differentiator import make_estimator, spec_of
 from firmware_py.params import GAIN_CLASSES, TABLE2, MaglevModel, make_maglev_controller
 from firmware_py.period import LOG_COLUMNS, LOG_UNITS, ControlPeriod, LogRing, stuck_periods
 from firmware_py.reference import Reference
 from tools.cli import UsageError
+from tools.estimators import DEFAULT_ESTIMATORS, parse_estimator_option
 from tools.metrics import SETTLE_S, compute_metrics, onset, windows
 from tools.rigfile import load_rig
 
 ALL = control.LAWS
-DIFF_CUTOFF_HZ = 40.0          # the differentiator chosen by measurement (firmware_py/differentiator.py)
 PAPER_DURATION = 40.0
-STAGE_SWITCH = 20.0            # the rig's disturbance switch (hil.maglev.disturbance)
 
 
 def add_arguments(p):
@@ -43,7 +42,11 @@ def add_arguments(p):
     p.add_argument("--gains", help="TOML file with [proposed] / [nftsmc1] / [nftsmc2] tables overriding Table 2")
     p.add_argument("--observer-form", choices=("proof", "literal"), default="proof",
                    help="observer sliding variable: proof form (default) or eq (12) as printed")
-    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--estimator", metavar="SPEC",
+                   help="velocity estimator: SPEC for all (svf:HZ, fo:MS ms, levant:L) or proposed=SPEC,nftsmc1=SPEC,...; "
+                        "default each controller's own, chosen by `maglev estimators scan`")
+    p.add_argument("--format", choices=("png", "svg", "pdf"), default="png", help="figure format (default png)")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--out", required=True, help="output folder")
 
 
@@ -68,9 +71,11 @@ def load_gains(path):
 
 
 def run_controller(law, *, case=1, daq="sim://maglev", duration=PAPER_DURATION, dt=1e-3, seed=0, rig=None,
-                   gains=None, observer_form=None, daq_kwargs=None, truth=True, differentiator=None):
+                   gains=None, observer_form=None, daq_kwargs=None, truth=True, differentiator=None, estimator=None):
     """Run one controller in lockstep for ``duration`` s; returns the log as an (N, 10) array.
-    ``differentiator`` replaces the default FilteredDifference(dt, 40 Hz) (for comparisons)."""
+    The velocity estimator is ``differentiator`` (an object, for comparisons) or the one ``estimator``
+    names (a spec, firmware_py.differentiator.make_estimator), by default the controller's own
+    (tools.estimators.DEFAULT_ESTIMATORS)."""
     rig = rig if rig is not None else load_rig(None)
     n = int(round(duration / dt))
     if n < 1:
@@ -92,7 +97,8 @@ def run_controller(law, *, case=1, daq="sim://maglev", duration=PAPER_DURATION, 
         if truth and dev.truth() is None:
             raise UsageError(f"{daq}: this DAQ has no truth channel (a real card); experiments need an "
                              "emulated rig. Use `maglev run` on real hardware")
-        diff = differentiator if differentiator is not None else FilteredDifference(dt, DIFF_CUTOFF_HZ)
+        diff = differentiator if differentiator is not None else make_estimator(
+            estimator or DEFAULT_ESTIMATORS[law], dt)
         period = ControlPeriod(dev, ctrl, Reference(case), diff,
                                rig.calibration, dev.sensor_channel, dev.coil_channel, log=log, truth=truth,
                                h_window=(rig.safety.h_min_m, rig.safety.h_max_m), stuck_periods=stuck_periods(dt))
@@ -128,37 +134,41 @@ def write_csv(path, log):
 
 def run_experiment(case=1, controllers=ALL, daq="sim://maglev", duration=PAPER_DURATION, dt=1e-3, seed=0,
                    out=None, rig=None, figures=True, gains=None, observer_form=None, daq_kwargs=None,
-                   quiet=True):
+                   quiet=True, estimators=None, fmt="png"):
     """Run the experiment for each controller; write the outputs to ``out`` (if given) and return the
     metrics.json object."""
     rig = load_rig(rig) if rig is None or isinstance(rig, (str, Path)) else rig
     gains = dict(TABLE2) if gains is None else gains
+    estimators = {law: spec_of(make_estimator((estimators or {}).get(law) or DEFAULT_ESTIMATORS[law], dt))
+                  for law in controllers}
     logs, ctrl_metrics = {}, {}
     aborted = None
     for law in controllers:
         t0 = time.perf_counter()
         try:
             logs[law] = run_controller(law, case=case, daq=daq, duration=duration, dt=dt, seed=seed, rig=rig,
-                                       gains=gains[law], observer_form=observer_form, daq_kwargs=daq_kwargs)
+                                       gains=gains[law], observer_form=observer_form, daq_kwargs=daq_kwargs,
+                                       estimator=estimators[law])
         except RunAborted as exc:
             aborted = exc
             logs[law] = exc.log
         if len(logs[law]):
             ctrl_metrics[law] = compute_metrics(law, logs[law], case, dt, rig.safety.u_max_v, gains[law])
+            ctrl_metrics[law]["estimator"] = estimators[law]
         if aborted is not None:
             break
         if not quiet:
             print(f"  {law}: {duration:g} s simulated in {time.perf_counter() - t0:.2f} s", flush=True)
     metrics = metrics_document(case, dt, duration, daq, ctrl_metrics, seed=seed,
                                observer_form=observer_form or "proof",
-                               provenance=provenance(rig, {law: gains[law] for law in controllers}, seed))
+                               provenance=provenance(rig, {law: gains[law] for law in controllers}, seed, estimators))
     if aborted is not None:
         metrics["aborted"] = {"controller": aborted.law, "at_s": aborted.t, "reason": str(aborted.cause),
                               "error": type(aborted.cause).__name__}
         metrics["events"].append({"t_s": aborted.t, "event": "abort", "controller": aborted.law,
                                   "detail": str(aborted.cause)})
     if out is not None:
-        write_outputs(out, logs, metrics, case, figures=figures and aborted is None)
+        write_outputs(out, logs, metrics, case, figures=figures and aborted is None, fmt=fmt)
     if aborted is not None:
         # Outputs are on disk; now fail as the cause did (Ctrl-C stays Ctrl-C for the CLI's exit 130).
         if isinstance(aborted.cause, KeyboardInterrupt):
@@ -207,7 +217,7 @@ def _git_commit():
     return r.stdout.strip() or None if r.returncode == 0 else None
 
 
-def write_outputs(out, logs, metrics, case, figures=True):
+def write_outputs(out, logs, metrics, case, figures=True, fmt="png"):
     """One CSV per controller, metrics.json and (optionally) the figures, in ``out``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -215,7 +225,8 @@ def write_outputs(out, logs, metrics, case, figures=True):
         write_csv(out / f"{law}.csv", log)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     if figures and any(len(log) > 1 for log in logs.values()):
-        plot_experiment(out, logs, case)
+        from tools.figures import plot_experiment
+        plot_experiment(out, logs, metrics, case, fmt)
 
 
 def stage2_note(metrics):
@@ -252,77 +263,6 @@ def format_table(metrics):
     return "\n".join(lines)
 
 
-def plot_experiment(out, logs, case):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    colours = {"proposed": "tab:red", "nftsmc1": "tab:blue", "nftsmc2": "tab:green"}
-    labels = {"proposed": "Proposed", "nftsmc1": "NFTSMC1 (47)", "nftsmc2": "NFTSMC2 (48)"}
-
-    def finish(fig, ax, name, ylabel):
-        for a in np.atleast_1d(ax):
-            a.axvline(STAGE_SWITCH, color="k", ls=":", lw=1)
-            a.set_xlabel("t [s]")
-            a.grid(alpha=0.3)
-            a.legend(loc="best", fontsize=8)
-        np.atleast_1d(ax)[0].set_ylabel(ylabel)
-        fig.tight_layout()
-        fig.savefig(out / name, dpi=110)
-        plt.close(fig)
-
-    any_log = next(iter(logs.values()))
-    # Baselines first, so the proposed controller's (smaller) traces stay visible on top.
-    logs = dict(sorted(logs.items(), key=lambda kv: kv[0] == control.PROPOSED))
-    fig, ax = plt.subplots(figsize=(9, 4))
-    ax.plot(any_log[:, 0], any_log[:, 3] * 1e3, "k--", lw=1.2, label="reference h_r")
-    for law, log in logs.items():
-        ax.plot(log[:, 0], log[:, 1] * 1e3, color=colours[law], lw=0.9, label=labels[law])
-    ax.set_title(f"Fig 12: position tracking, case {case} (stage 2 from {STAGE_SWITCH:g} s)")
-    finish(fig, ax, "fig12_position.png", "h [mm]")
-
-    fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-    for law, log in logs.items():
-        e = log[:, 1] - log[:, 3]
-        ax[0].plot(log[:, 0], e * 1e3, color=colours[law], lw=0.7, label=labels[law])
-        ax[1].semilogy(log[:, 0], np.maximum(np.abs(e), 1e-9), color=colours[law], lw=0.5, label=labels[law])
-    ax[0].set_title(f"Fig 13: tracking error e = h - h_r, case {case}")
-    ax[1].set_ylabel("|e| [m]")
-    finish(fig, ax, "fig13_error.png", "e [mm]")
-
-    fig, ax = plt.subplots(figsize=(9, 4))
-    for law, log in logs.items():
-        ax.plot(log[:, 0], log[:, 4], color=colours[law], lw=0.5, label=labels[law])
-    ax.set_title(f"Fig 14: applied coil voltage, case {case}")
-    finish(fig, ax, "fig14_voltage.png", "u [V]")
-
-    fig, ax = plt.subplots(figsize=(9, 4))
-    truth = any_log[:, 7]
-    if np.isfinite(truth).any():        # a real card has no truth channel
-        ax.plot(any_log[:, 0], truth, "k", lw=1.0, label="true lumped uncertainty")
-    vals = [truth[any_log[:, 0] >= 1.0]]
-    for law, log in logs.items():
-        if law == control.PROPOSED:
-            ax.plot(log[:, 0], log[:, 6], color=colours[law], lw=0.8, label="Proposed: observer estimate")
-            vals.append(log[log[:, 0] >= 1.0, 6])
-    # The start (ball on the stand, Delta_true = -g) would squash the scale: fit what follows 1 s.
-    vals = np.concatenate(vals)
-    vals = vals[np.isfinite(vals)]
-    if vals.size:
-        ax.set_ylim(*np.percentile(vals, [0.5, 99.5]) + np.array([-2.0, 2.0]))
-    ax.set_title(f"Fig 15: lumped uncertainty and its estimate, case {case}")
-    finish(fig, ax, "fig15_observer.png", "Delta [m/s^2]")
-
-    fig, ax = plt.subplots(figsize=(9, 4))
-    for law, log in logs.items():
-        if law == control.PROPOSED:
-            ax.plot(log[:, 0], log[:, 8], color=colours[law], lw=0.8, label=labels[law] + ": Delta*(t)")
-    # The baselines' fixed switching gain Delta* + nu multiplies sgn(s) (an acceleration, m/s^2); it is
-    # not the adaptive bound on |dDelta/dt| (m/s^3), so it is not drawn on these axes.
-    ax.set_title(f"Fig 16: adaptive gain Delta*(t) of (17), case {case} (the baselines have none)")
-    finish(fig, ax, "fig16_adaptive_gain.png", "Delta* [m/s^3]")
-
-
 def main(args):
     controllers = ALL if args.controller == "all" else (args.controller,)
     if not (args.dt > 0 and math.isfinite(args.dt)):
@@ -333,9 +273,11 @@ def main(args):
     gains = load_gains(args.gains)
     print(f"maglev experiment: case {args.case}, {', '.join(controllers)} on {args.daq}", flush=True)
     t0 = time.perf_counter()
+    estimators = parse_estimator_option(args.estimator, controllers) if args.estimator else None
     metrics = run_experiment(case=args.case, controllers=controllers, daq=args.daq, duration=args.duration,
                              dt=args.dt, seed=args.seed, out=args.out, rig=rig, figures=not args.no_figures,
-                             gains=gains, observer_form=args.observer_form, quiet=False)
+                             gains=gains, observer_form=args.observer_form, quiet=False, estimators=estimators,
+                             fmt=args.format)
     print(format_table(metrics))
     note = stage2_note(metrics)
     if note:

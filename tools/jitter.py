@@ -33,7 +33,8 @@ from firmware_py import control
 from firmware_py.executive import SPIN
 from tools.cli import UsageError
 from tools.metrics import SETTLE_S, onset, windows
-from tools.run import Session, add_loop_arguments, check_loop_args
+from tools.estimators import parse_estimator_option
+from tools.run import Session, add_loop_arguments, check_loop_args, estimator_arg
 from tools.rigfile import load_rig
 
 DEFAULT_SPREADS = "0,50,100,200,400"
@@ -85,14 +86,14 @@ def machine_load(before, after, own_cpu_s, wall_s):
 
 
 def measure(url, rate=1000.0, duration=10.0, wait=SPIN, overrun="skip", margin=200e-6, rig=None, seed=0,
-            rt=True, priority=80, cpu=-1):
+            rt=True, priority=80, cpu=-1, estimator=None):
     """Run the proposed controller's loop in real time (url None: an empty loop, the baseline);
     returns (jitter dict, session)."""
     if url is None:
         s = _Baseline(rate, duration, wait, overrun, margin)
     else:
         s = Session(url, law=control.PROPOSED, case=1, rate=rate, wait=wait, overrun=overrun, margin=margin,
-                    rig=rig, seed=seed, duration=duration, keep_log=False)
+                    rig=rig, seed=seed, duration=duration, keep_log=False, estimator=estimator)
     before = _proc_stat()
     s.run(rt=rt, priority=priority, cpu=cpu)
     t = s.timing()
@@ -110,6 +111,7 @@ def measure(url, rate=1000.0, duration=10.0, wait=SPIN, overrun="skip", margin=2
         "overrun": t["overrun"], "cpu_fraction": t["cpu_fraction"], "daq": url, "duration_s": duration,
         "histogram_bin_us": t["histogram_bin_us"], "interrupted": t["interrupted"], "machine_load": load,
         "link": t.get("link", {}), "events": t.get("events", []),
+        "estimator": getattr(s, "estimator", None),
     }
     return out, s
 
@@ -212,7 +214,7 @@ def doubling_spread(spreads, values):
 
 
 def sweep(spreads, case=1, dist="uniform", which="both", duration=40.0, dt=1e-3, seed=0, jitter_seed=0, rig=None,
-          progress=None):
+          progress=None, estimators=None):
     from tools.experiment import run_experiment
 
     laws = control.LAWS
@@ -222,7 +224,7 @@ def sweep(spreads, case=1, dist="uniform", which="both", duration=40.0, dt=1e-3,
               "jitter_delay_us": spread if which in ("both", "delay") else 0.0,
               "jitter_dist": dist, "jitter_seed": jitter_seed}
         m = run_experiment(case=case, controllers=laws, daq="sim://maglev", duration=duration, dt=dt, seed=seed,
-                           out=None, rig=rig, figures=False, daq_kwargs=kw)
+                           out=None, rig=rig, figures=False, daq_kwargs=kw, estimators=estimators)
         for law in laws:
             c = m["controllers"][law]
             res[law]["stage2_rms_m"].append(c["rms_error_m"]["stage2"])
@@ -232,6 +234,8 @@ def sweep(spreads, case=1, dist="uniform", which="both", duration=40.0, dt=1e-3,
             progress(spread, m)
     for law in laws:
         res[law]["stage2_rms_doubling_spread_us"] = doubling_spread(spreads, res[law]["stage2_rms_m"])
+    for law in laws:
+        res[law]["estimator"] = m["controllers"][law]["estimator"]
     return {"case": case, "dist": dist, "jitter": which, "spreads_us": spreads, "duration_s": duration, "dt_s": dt,
             "seed": seed, "jitter_seed": jitter_seed, "controllers": res}
 
@@ -296,7 +300,8 @@ def main(args):
         print(f"maglev jitter --sweep: case {args.case}, spreads {', '.join(f'{s:g}' for s in spreads)} us "
               f"({args.dist}, {args.jitter})", flush=True)
         result = sweep(spreads, case=args.case, dist=args.dist, which=args.jitter, duration=duration, dt=args.dt,
-                       seed=args.seed, jitter_seed=args.jitter_seed, rig=rig, progress=progress)
+                       seed=args.seed, jitter_seed=args.jitter_seed, rig=rig, progress=progress,
+                       estimators=parse_estimator_option(args.estimator, control.LAWS) if args.estimator else None)
         out.mkdir(parents=True, exist_ok=True)
         (out / "sweep.json").write_text(json.dumps(result, indent=2) + "\n")
         plot_sweep(out / "sweep.png", result)
@@ -320,7 +325,7 @@ def main(args):
           flush=True)
     result, s = measure(None if args.baseline else args.daq, rate=args.rate, duration=duration, wait=args.wait, overrun=args.overrun,
                         margin=args.spin_margin_us * 1e-6, rig=rig, seed=args.seed, rt=not args.no_rt,
-                        priority=args.priority, cpu=args.cpu)
+                        priority=args.priority, cpu=args.cpu, estimator=estimator_arg(args.estimator, control.PROPOSED))
     out.mkdir(parents=True, exist_ok=True)
     (out / "jitter.json").write_text(json.dumps(result, indent=2) + "\n")
     plot_histograms(out / "jitter_hist.png", s,

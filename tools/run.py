@@ -33,12 +33,13 @@ import numpy as np
 
 import drivers
 from firmware_py import control
-from firmware_py.differentiator import FilteredDifference
+from firmware_py.differentiator import make_estimator, spec_of
 from firmware_py.executive import CATCHUP, SKIP, SLEEP, SPIN, Executive, TimingStats, realtime_setup
 from firmware_py.params import TABLE2, MaglevModel, make_maglev_controller
 from firmware_py.period import NCOL, ControlPeriod, LogRing, SafetyTrip, stuck_periods
 from firmware_py.reference import Reference
 from tools.cli import UsageError
+from tools.estimators import DEFAULT_ESTIMATORS, parse_estimator_option
 from tools.metrics import compute_metrics
 from tools.rigfile import load_rig
 
@@ -59,6 +60,9 @@ def add_loop_arguments(p, wait_default):
     p.add_argument("--overrun", choices=(SKIP, CATCHUP), default=SKIP,
                    help="skip (default): drop slots already a period late, keep the grid; catchup: run them back to back")
     p.add_argument("--rig", help="rig TOML file or bundled rig name (tools/rigs/)")
+    p.add_argument("--estimator", metavar="SPEC",
+                   help="velocity estimator (svf:HZ, fo:MS ms, levant:L); default the controller's own, chosen "
+                        "by `maglev estimators scan`")
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed of an emulated rig (sim://; default 0)")
     p.add_argument("--priority", type=int, default=80, help="SCHED_FIFO priority to ask for (default 80)")
     p.add_argument("--cpu", type=int, default=-1, help="CPU to pin the loop to (default -1: the last allowed one)")
@@ -74,6 +78,11 @@ def add_arguments(p):
     p.add_argument("--gains", help="TOML file with [proposed] / [nftsmc1] / [nftsmc2] tables overriding Table 2")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--force", action="store_true", help="replace the outputs an earlier run left in --out")
+
+
+def estimator_arg(text, law):
+    """--estimator of one controller's loop: its spec, or None for the controller's own."""
+    return None if text is None else parse_estimator_option(text, (law,))[law]
 
 
 def check_loop_args(args):
@@ -93,7 +102,8 @@ class Session:
     """A real-time loop of one controller on one DAQ: set up, run (until done or stopped), results."""
 
     def __init__(self, daq_url, law=control.PROPOSED, case=1, rate=1000.0, wait=SLEEP, overrun=SKIP,
-                 margin=200e-6, rig=None, seed=0, duration=None, gains=None, keep_log=True, progress=None):
+                 margin=200e-6, rig=None, seed=0, duration=None, gains=None, keep_log=True, progress=None,
+                 estimator=None):
         self.url = daq_url
         self.seed = seed
         self.law = law
@@ -119,7 +129,9 @@ class Session:
                 cap = 1024   # the body logs as in the experiment; the rows are not kept
             self.log = LogRing(cap)
             rm = self.rig.daq
-            self.period = ControlPeriod(self.daq, self.ctrl, Reference(case), FilteredDifference(self.dt, 40.0),
+            diff = make_estimator(estimator or DEFAULT_ESTIMATORS[law], self.dt)
+            self.estimator = spec_of(diff)
+            self.period = ControlPeriod(self.daq, self.ctrl, Reference(case), diff,
                                         self.rig.calibration, rm.ai_channel, rm.ao_channel, log=self.log,
                                         truth=self.has_truth,
                                         h_window=(self.rig.safety.h_min_m, self.rig.safety.h_max_m),
@@ -269,10 +281,12 @@ def write_run_outputs(out, session, case, figures=True, gains=None):
     duration = float(log[-1, 0]) + session.dt   # the grid's span: skipped slots are time too
     law_gains = (gains or TABLE2)[law]
     controllers = {law: compute_metrics(law, scored, case, session.dt, session.rig.safety.u_max_v, law_gains)}
+    controllers[law]["estimator"] = session.estimator
     metrics = experiment.metrics_document(case, session.dt, duration, session.url, controllers, realtime=True,
                                           error_source="truth" if session.has_truth else "measured",
                                           events=timing["events"],
-                                          provenance=experiment.provenance(session.rig, {law: law_gains}, session.seed))
+                                          provenance=experiment.provenance(session.rig, {law: law_gains}, session.seed,
+                                                                           {law: session.estimator}))
     experiment.write_outputs(out, {law: scored}, metrics, case, figures=figures)
     return metrics
 

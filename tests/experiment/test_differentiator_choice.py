@@ -136,7 +136,7 @@ def test_selection_arithmetic_on_made_up_scores():
 def test_scan_command_runs_a_small_procedure_and_writes_json(tmp_path, capsys):
     out = tmp_path / "scan.json"
     assert cli(["estimators", "scan", "--cases", "1", "--seeds", "0", "--candidates", "svf:40,fo:5ms",
-                "--duration", "1", "--out", str(out)]) == 0
+                "--duration", "23", "--out", str(out)]) == 0
     import json
     doc = json.loads(out.read_text())
     assert doc["procedure"]["candidates"] == ["svf:40", "fo:5ms"] and len(doc["runs"]) == 2 * 3
@@ -154,6 +154,7 @@ def test_scan_command_runs_a_small_procedure_and_writes_json(tmp_path, capsys):
 @pytest.mark.parametrize("argv,needle", [
     (["--cases", "3"], "case '3'"), (["--seeds", "x"], "seed 'x'"), (["--candidates", "svf:0"], "positive"),
     (["--controllers", "pid"], "'pid'"), (["--cases", "1,1"], "repeated"), (["--duration", "0"], "--duration"),
+    (["--duration", "21"], "stage 2"),
 ])
 def test_scan_refusals_are_one_line_usage_errors(capsys, argv, needle):
     assert cli(["estimators", "scan", *argv]) == 2
