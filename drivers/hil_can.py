@@ -8,106 +8,37 @@ hil-serial (timeout, silence, open_timeout, truth, reset, seed, case; see driver
 same lockstep and realtime behaviour, faults and one-client rule) plus
 
     bitrate=N      passed to the python-can bus (default: the interface's own)
-    fast_read=0|1  slcan only: read whatever the tty holds in one call instead of python-can's one
-                   byte per call (default 1; same protocol, same bus class, ~10x less CPU per frame)
+    direct=0|1     slcan only: python-can opens and closes the adapter (its O, C and bit-rate
+                   commands), and the frames' lines are then written and parsed here on the same tty
+                   (default 1). python-can's slcan bus builds a Message and a line per frame in
+                   Python, about 40 us each way; a realtime conversion with truth is 8 frames, so
+                   that alone would take a third of a 1 kHz period. 0 sends and receives through
+                   python-can's bus (the same lines on the wire).
 """
 from __future__ import annotations
 
 import os
 import select
-import time
 
 from hil import can_codec
+from hil.slcan import parse_frame, slcan_line
 
 from .board import PCI1711
 from .errors import DaqBusyError, DaqLinkError, DaqValueError
 from .hil_serial import LINK_OPTIONS, LinkDAQ, _flag, lock_exclusive, mark_tty_exclusive, release_exclusive
 
-
-def _slcan_bulk_class():
-    """python-can's slcanBus with a _read that takes every waiting byte at once.
-
-    slcanBus._read returns the next CR- or BEL-terminated line (or None at the timeout) but fetches it
-    with one pyserial read(1) per byte, ~6 us each: 130 us for one 8-byte frame. This override keeps
-    that contract and buffer and only changes how the bytes are fetched (one os.read of all that is
-    waiting); _write likewise sends a line
-    with one os.write (pyserial's write + flush cost ~8 us on a pty).
-    """
-    from can.interfaces.slcan import slcanBus
-
-    if not (hasattr(slcanBus, "_read") and hasattr(slcanBus, "LINE_TERMINATOR")):
-        return slcanBus  # a python-can whose internals differ: use it as it is
-
-    class SlcanBulkRead(slcanBus):
-        def _write(self, string):
-            # One os.write instead of pyserial's write + select + tcdrain (a pty has no line to drain).
-            data = string.encode() + self.LINE_TERMINATOR
-            try:
-                fd = self.serialPortOrig.fileno()
-            except Exception:
-                return super()._write(string)
-            view = memoryview(data)
-            while view:
-                try:
-                    view = view[os.write(fd, view):]
-                except BlockingIOError:
-                    select.select([], [fd], [], 0.1)
-
-        def _read(self, timeout):
-            # pyserial's in_waiting + read cost an ioctl and a select per call, which dominate a
-            # frame's CPU time on a VM: the tty is non-blocking, so read it directly.
-            buf = self._buffer
-            ser = self.serialPortOrig
-            try:
-                fd = ser.fileno()
-            except Exception:
-                fd = None
-            deadline = None
-            ready = False
-            while True:
-                i = buf.find(b"\r")
-                j = buf.find(b"\a")
-                if i < 0 or 0 <= j < i:
-                    i = j
-                if i >= 0:
-                    line = buf[:i + 1].decode("ascii", "replace")
-                    del buf[:i + 1]
-                    return line
-                if fd is None:
-                    chunk = ser.read(1)
-                else:
-                    # pyserial sets VMIN = VTIME = 0, so an empty tty reads b"" rather than EAGAIN;
-                    # b"" after select said readable is a hang-up (pyserial reports it the same way).
-                    try:
-                        chunk = os.read(fd, 65536)
-                    except BlockingIOError:
-                        chunk = b""
-                    if not chunk and ready:
-                        raise ConnectionError(f"{ser.port}: readable but no data (the emulator closed the link)")
-                    ready = False
-                if chunk:
-                    buf += chunk
-                    continue
-                if deadline is None:
-                    deadline = time.monotonic() + (timeout if timeout is not None else 1e9)
-                left = deadline - time.monotonic()
-                if left <= 0.0:
-                    return None
-                if fd is not None:
-                    ready = bool(select.select([fd], [], [], left)[0])
-
-    return SlcanBulkRead
+_MAX_LINE = 64
 
 
 class HilCanDAQ(LinkDAQ):
     """The CAN link over any python-can bus."""
 
     scheme = "hil-can"
-    url_options = {**LINK_OPTIONS, "bitrate": int, "fast_read": _flag}
+    url_options = {**LINK_OPTIONS, "bitrate": int, "direct": _flag}
 
     def __init__(self, target: str, *, timeout: float | None = None, open_timeout: float = 2.0,
                  silence: float | None = None, truth: bool = True, reset: bool = True, seed: int | None = None,
-                 case: int | None = None, bitrate: int | None = None, fast_read: bool = True, **common):
+                 case: int | None = None, bitrate: int | None = None, direct: bool = True, **common):
         import can
 
         interface, sep, channel = target.partition(":")
@@ -136,9 +67,10 @@ class HilCanDAQ(LinkDAQ):
                 raise
         try:
             if interface == "slcan":
-                cls = _slcan_bulk_class() if fast_read else can.interfaces.slcan.slcanBus
+                from can.interfaces.slcan import slcanBus
+
                 # No 2 s pause after opening: the pty is no Arduino that resets on open.
-                self._bus = cls(channel=channel, sleep_after_open=0, **kw)
+                self._bus = slcanBus(channel=channel, sleep_after_open=0, **kw)
             else:
                 self._bus = can.Bus(interface=interface, channel=channel, **kw)
         except (can.CanError, OSError, ValueError, ImportError) as exc:
@@ -148,8 +80,11 @@ class HilCanDAQ(LinkDAQ):
             self._dec = can_codec.CanDecoder(can_codec.TO_CONTROLLER_IDS)
             self._enc = can_codec.CanEncoder()
             super().__init__(PCI1711, **common)
-            if interface == "slcan":
-                mark_tty_exclusive(self._bus.serialPortOrig.fileno())
+            # The lock's descriptor is the same tty, raw since pyserial set it up: the direct lines use it.
+            self._fd = self._lock_fd if (interface == "slcan" and direct) else None
+            self._rxbuf = bytearray()
+            if self._lock_fd is not None:
+                mark_tty_exclusive(self._lock_fd)
             self._setup(timeout=timeout, open_timeout=open_timeout, silence=silence, truth=truth, reset=reset,
                         seed=seed, case=case, decoder_stats=self._dec.stats)
             self._dec.stats = self.stats
@@ -166,6 +101,10 @@ class HilCanDAQ(LinkDAQ):
             self._lock_fd = None
 
     def _send_frames(self, frames) -> None:
+        if self._fd is not None:
+            self._write_lines(b"".join([slcan_line(arb_id, data) for arb_id, data in frames]))
+            self.stats["frames_tx"] += len(frames)
+            return
         can = self._can
         try:
             for arb_id, data in frames:
@@ -181,7 +120,66 @@ class HilCanDAQ(LinkDAQ):
     def _send_control(self, op: int, arg: int) -> None:
         self._send_frames(self._enc.control(op, arg))
 
+    def _write_lines(self, data: bytes) -> None:
+        fd = self._fd
+        view = memoryview(data)
+        try:
+            while view:
+                try:
+                    view = view[os.write(fd, view):]
+                except BlockingIOError:
+                    if not select.select([], [fd], [], self.timeout)[1]:
+                        raise OSError("the adapter takes no more bytes") from None
+        except OSError as exc:
+            self.stats["link_errors"] += 1
+            raise DaqLinkError(f"{self.link_name}: sending to the emulator failed: {exc} (emulator gone?)") from exc
+
+    def _poll_lines(self, timeout: float) -> None:
+        """Read what the tty holds (waiting up to timeout for the first byte) and decode its lines."""
+        fd = self._fd
+        try:
+            if not select.select([fd], [], [], timeout if timeout > 0.0 else 0.0)[0]:
+                return
+            try:
+                data = os.read(fd, 65536)
+            except BlockingIOError:
+                return
+            if not data:   # readable yet empty: the emulator's side hung up
+                raise OSError("end of file")
+        except OSError as exc:
+            self.stats["link_errors"] += 1
+            raise DaqLinkError(f"{self.link_name}: the emulator closed the link ({exc})") from exc
+        buf = self._rxbuf
+        buf += data
+        dec = self._dec.feed
+        on = self._on_message
+        start = 0
+        n = len(buf)
+        while start < n:
+            cr = buf.find(b"\r", start)
+            bel = buf.find(b"\a", start)
+            end = cr if bel < 0 or 0 <= cr < bel else bel
+            if end < 0:
+                break
+            line = bytes(buf[start:end])
+            start = end + 1
+            if not line:
+                continue   # an adapter's acknowledgement (CR) or refusal (BEL) of a command
+            frame = parse_frame(line) if line[0] in b"tTrR" else None
+            if frame is None:
+                self.stats["framing_errors"] += 1
+                continue
+            m = dec(frame[0], frame[1], frame[2], frame[3])
+            if m is not None:
+                on(m)
+        del buf[:start]
+        if len(buf) > _MAX_LINE:
+            self.stats["framing_errors"] += 1
+            buf.clear()
+
     def _poll(self, timeout: float) -> None:
+        if self._fd is not None:
+            return self._poll_lines(timeout)
         can = self._can
         bus = self._bus
         dec = self._dec.feed

@@ -137,7 +137,7 @@ class SlcanAdapter:
             return OK
         kind = line[0]
         if kind in b"tTrR":
-            frame = _parse_frame(line)
+            frame = parse_frame(line)
             if frame is None:
                 st["slcan_bad_lines"] += 1
                 return ERROR
@@ -160,7 +160,7 @@ class SlcanAdapter:
         return answer
 
 
-def _parse_frame(line: bytes):
+def parse_frame(line: bytes):
     """t<id:3><dlc><data>, T<id:8><dlc><data>, r<id:3><dlc>, R<id:8><dlc> -> the frame, or None."""
     kind = line[0]
     ext = kind in b"TR"

@@ -225,7 +225,7 @@ def test_stock_python_can_slcan_reader_works_too(served):
     volts = _commands(100)
     with drivers.open_daq("sim://maglev?case=1&seed=0") as sim:
         ref = _run(sim, volts)
-    with drivers.open_daq(emu.url + "?timeout=1&fast_read=0") as daq:
+    with drivers.open_daq(emu.url + "?timeout=1&direct=0") as daq:
         assert type(daq._bus).__name__ == "slcanBus"
         assert _run(daq, volts) == ref
 
