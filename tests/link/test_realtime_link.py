@@ -134,7 +134,7 @@ def _progress_until(run, seconds):
 def test_maglev_run_against_a_realtime_emulator_completes_and_counts_lateness(serve, tmp_path, link):
     emu = serve("--link", link, "--mode", "realtime")
     out = tmp_path / "run"
-    r = subprocess.run([sys.executable, "-m", "tools.cli", "run", "--daq", emu.url, "--duration", "3",
+    r = subprocess.run([sys.executable, "-m", "tools.cli", "run", "--daq", emu.url + "?silence=0.5", "--duration", "3",
                         "--out", str(out), "--no-figures"], cwd=REPO, capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     t = json.loads((out / "timing.json").read_text())
