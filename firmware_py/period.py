@@ -18,15 +18,32 @@ NCOL = len(LOG_COLUMNS)
 _NAN = float("nan")
 
 
+# Slots of a shared ring's counter (an indexable of signed 64-bit ints): the producer stores how many
+# rows are complete; the consumer (another process) stores how many it has drained and how many were
+# overwritten before it could. One writer per slot, so no lock is needed.
+COMMITTED, DRAINED, LOST = 0, 1, 2
+COUNTER_SLOTS = 3
+
+
 class LogRing:
     """Rows of NCOL doubles in one preallocated array. ``capacity`` rows are kept; older rows are
-    overwritten unless ``drain`` has taken them (the executive drains outside its timed section)."""
+    overwritten unless ``drain`` has taken them (the executive drains outside its timed section).
 
-    def __init__(self, capacity):
+    ``buffer`` (capacity*NCOL doubles, e.g. a memoryview cast to 'd' of shared memory) and ``counter``
+    (COUNTER_SLOTS int64) make the ring readable by another process: ``commit()`` publishes the rows
+    filled so far, and that process drains them and keeps the DRAINED and LOST slots."""
+
+    def __init__(self, capacity, buffer=None, counter=None):
         if capacity < 1:
             raise ValueError("LogRing capacity must be >= 1 row, got %r" % (capacity,))
         self.capacity = capacity
-        self.data = array("d", [0.0] * (capacity * NCOL))   # (array * n is CPython-only)
+        if buffer is None:
+            buffer = array("d", [0.0] * (capacity * NCOL))   # (array * n is CPython-only)
+        elif len(buffer) < capacity * NCOL:
+            raise ValueError("LogRing buffer holds %d doubles, %d rows need %d" % (len(buffer), capacity,
+                                                                                     capacity * NCOL))
+        self.data = buffer
+        self.counter = counter
         self.written = 0     # rows ever written
         self.drained = 0     # rows ever handed to drain()
 
@@ -36,13 +53,23 @@ class LogRing:
         self.written += 1
         return off
 
+    def commit(self):
+        """Publish that the rows up to ``written`` are complete (call after filling a row). Storing one
+        int into the shared counter allocates nothing; a ring of its own has nothing to publish."""
+        c = self.counter
+        if c is not None:
+            c[COMMITTED] = self.written
+
     @property
     def lost(self):
-        """Rows overwritten before they were drained."""
+        """Rows overwritten before they were drained (by the consumer, for a shared ring)."""
+        if self.counter is not None:
+            return self.counter[LOST]
         return max(0, self.written - self.drained - self.capacity)
 
     def drain(self, sink):
-        """Pass every row not yet drained to ``sink(row_as_memoryview_slice)``, oldest first."""
+        """Pass every row not yet drained to ``sink(row_as_memoryview_slice)``, oldest first (in the
+        producer's process; a shared ring is drained by its consumer instead)."""
         start = max(self.drained, self.written - self.capacity)
         mv = memoryview(self.data)
         for k in range(start, self.written):
