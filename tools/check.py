@@ -10,15 +10,14 @@ from __future__ import annotations
 import argparse
 
 from drivers import DaqRangeError, DaqValueError, open_daq
-from drivers.rig import RigFileError
-from tools.cli import UsageError
+from tools.cli import daq_url, run_started
 from tools.rigfile import bundled_rigs, load_rig
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--daq", default="sim://maglev", metavar="URL",
+    parser.add_argument("--daq", required=True, type=daq_url, metavar="URL",
                         help="DAQ URL: sim://maglev, comedi:/dev/comedi0, hil-serial:PORT, "
-                             "hil-can:INTERFACE:CHANNEL (default: %(default)s)")
+                             "hil-can:INTERFACE:CHANNEL")
     parser.add_argument("--rig", default=None, metavar="FILE",
                         help="rig TOML file, or a bundled rig's name (" + ", ".join(bundled_rigs())
                              + "); default: the built-in defaults")
@@ -26,14 +25,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    try:
-        rig = load_rig(args.rig)
-    except RigFileError as exc:
-        raise UsageError(str(exc)) from exc
-    try:
-        daq = open_daq(args.daq, rig=rig)
-    except DaqValueError as exc:
-        raise UsageError(str(exc)) from exc
+    rig = load_rig(args.rig)
+    daq = open_daq(args.daq, rig=rig)   # a bad option of the URL is refused here (exit status 2)
+    run_started()
     cal, safety = rig.calibration, rig.safety
     with daq:
         s, c = daq.sensor_channel, daq.coil_channel

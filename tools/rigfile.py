@@ -5,6 +5,7 @@ a rig file without importing tools); this module adds the lookup the command lin
 """
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 from drivers.rig import Calibration, Rig, RigFileError, RigMap, SafetyLimits, read_rig
@@ -21,7 +22,7 @@ def bundled_rigs() -> list[str]:
 
 
 def load_rig(path: str | Path | None = None) -> Rig:
-    """The rig a file describes; None gives the built-in defaults (DESIGN.md section 5).
+    """The rig a file describes; None gives the built-in defaults (drivers.rig, hil.maglev).
 
     A name without a directory or suffix that is not an existing file names a bundled rig
     (``feedback-33-942`` -> tools/rigs/feedback-33-942.toml).
@@ -36,4 +37,12 @@ def load_rig(path: str | Path | None = None) -> Rig:
         else:
             raise RigFileError(f"rig {str(path)!r}: no such file and no such bundled rig; bundled rigs: "
                                + ", ".join(bundled_rigs()))
-    return read_rig(p)
+    try:
+        return read_rig(p)
+    except RigFileError as exc:
+        # The section already names the table ([daq]); the parameter class behind it means nothing
+        # to whoever edits the file.
+        raise RigFileError(_SECTION_CLASS.sub("", str(exc))) from None
+
+
+_SECTION_CLASS = re.compile(r"\b(?:PlantParams|SensorParams|RigMap|Calibration|SafetyLimits)(?:\.|: )")

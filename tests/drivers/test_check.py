@@ -71,7 +71,8 @@ def test_dead_device_is_one_line_exit_1(capsys, fake_comedi):
 @pytest.mark.parametrize("args,match", [
     (["--daq", "nope:x"], "unknown scheme 'nope:'"),
     (["--daq", "sim://maglev?bogus=1"], "unknown option 'bogus'"),
-    (["--rig", "no-such-rig"], "no such bundled rig"),
+    (["--daq", "sim://maglev", "--rig", "no-such-rig"], "no such bundled rig"),
+    ([], "required: --daq"),
 ])
 def test_usage_errors_exit_2(capsys, args, match):
     rc, out, err = run(capsys, *args)

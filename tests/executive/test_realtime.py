@@ -75,7 +75,7 @@ def test_run_writes_the_experiment_outputs_plus_timing(tmp_path, capsys):
 def test_run_refuses_bad_values(capsys):
     assert cli.main(["run", "--daq", "sim://maglev", "--rate", "0", "--out", "/tmp/x"]) == 2
     assert "--rate" in capsys.readouterr().err
-    assert cli.main(["run", "--daq", "nope://x", "--duration", "0.1", "--out", "/tmp/x"]) == 1
+    assert cli.main(["run", "--daq", "nope://x", "--duration", "0.1", "--out", "/tmp/x"]) == 2   # a bad URL
     assert "scheme" in capsys.readouterr().err
 
 
