@@ -24,8 +24,6 @@ import json
 import math
 import statistics
 import time
-from pathlib import Path
-
 
 from firmware_py import control, libm
 from firmware_py.differentiator import FilteredDifference, Levant
@@ -36,10 +34,12 @@ DT = 1e-3
 
 
 def add_arguments(p):
-    p.add_argument("--out", help="write the JSON here as well")
+    from tools.cli import duration_s
+
+    p.add_argument("--out", metavar="FILE", help="write the JSON to this file as well")
     p.add_argument("--repeats", type=int, default=15, help="timed loops per figure (default 15)")
     p.add_argument("--no-link", action="store_true", help="skip the HIL link round trips")
-    p.add_argument("--realtime-seconds", type=float, default=10.0,
+    p.add_argument("--realtime-seconds", type=duration_s, default=10.0,
                    help="simulated seconds per run for experiment_realtime_factor, the median of five runs (default 10)")
 
 
@@ -204,15 +204,18 @@ def run_all(repeats=15, link=True, realtime_seconds=10.0):
 
 
 def main(args):
+    from tools.cli import UsageError
+    from tools.outputs import atomic_write_text, prepare_out_file
+
     if args.repeats < 3:
-        from tools.cli import UsageError
         raise UsageError("--repeats must be at least 3 (the figures are medians)")
+    if args.out:
+        prepare_out_file(args.out)   # refused now, not after minutes of benchmarks
     res = run_all(args.repeats, not args.no_link, args.realtime_seconds)
     text = json.dumps(res, indent=2)
     print(text)
     if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(text + "\n")
+        atomic_write_text(args.out, text + "\n")
     r = res["step_ratio_vs_simple_pid"]["proposed"]
     rc = res["step_ratio_vs_simple_pid_clock"]["proposed"]
     print(f"proposed step {res['controller_step_us']['proposed']:.2f} us = {r:.2f}x simple-pid's "

@@ -119,6 +119,15 @@ def daq_url(text: str) -> str:
     return text
 
 
+def check(kind, text, option):
+    """Apply one of the types above outside argparse (to a value a command computes or defaults
+    itself): the same refusal, as a UsageError."""
+    try:
+        return kind(text)
+    except argparse.ArgumentTypeError as exc:
+        raise UsageError(f"{option} {text}: {exc}") from None
+
+
 class Parser(argparse.ArgumentParser):
     """argparse, but a refusal is one line (and a pointer to --help) instead of usage + error."""
 
@@ -207,9 +216,13 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:   # every error, a bug's included, is one line; MAGLEV_TRACEBACK shows where
         if os.environ.get("MAGLEV_TRACEBACK"):
             raise
-        print(f"maglev {args.command}: {message_of(exc)}", file=sys.stderr)
+        name = " ".join(filter(None, (args.command, getattr(args, "hil_command", None))))
+        print(f"maglev {name}: {message_of(exc)}", file=sys.stderr)
         return exit_status(exc)
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    # Run the importable tools.cli, not this __main__ copy: the subcommands raise tools.cli.UsageError,
+    # which a second copy of the class would not catch as its own.
+    from tools.cli import main as _main
+    sys.exit(_main())

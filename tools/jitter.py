@@ -31,7 +31,8 @@ from pathlib import Path
 
 from firmware_py import control
 from firmware_py.executive import SPIN
-from tools.cli import UsageError
+from tools.cli import UsageError, check, daq_url, dt_s, duration_s, seed
+from tools.outputs import REFUSE, REMOVE, atomic_write_text, prepare_out_dir
 from tools.run import Session, add_loop_arguments, check_loop_args
 from tools.rigfile import load_rig
 
@@ -40,7 +41,7 @@ DEFAULT_SPREADS = "0,50,100,200,400"
 
 def add_arguments(p):
     add_loop_arguments(p, SPIN)
-    p.add_argument("--duration", type=float, default=None,
+    p.add_argument("--duration", type=duration_s, default=None,
                    help="seconds: of the timing measurement (default 10) or of each sweep run (default 40)")
     p.add_argument("--sweep", action="store_true", help="sweep injected jitter in lockstep instead of measuring")
     p.add_argument("--baseline", action="store_true",
@@ -51,8 +52,11 @@ def add_arguments(p):
                    help="sweep: U[0, spread] or |N(0, spread)| (default uniform)")
     p.add_argument("--jitter", choices=("both", "sample", "delay"), default="both",
                    help="sweep: perturb the sampling instant, the actuation delay or both (default both)")
-    p.add_argument("--jitter-seed", type=int, default=0, help="sweep: seed of the injected delays (default 0)")
-    p.add_argument("--dt", type=float, default=1e-3, help="sweep: control period, s (default 0.001)")
+    p.add_argument("--jitter-seed", type=seed, default=0, help="sweep: seed of the injected delays (default 0)")
+    p.add_argument("--dt", type=dt_s, default=1e-3, help="sweep: control period, s (default 0.001)")
+    p.add_argument("--force", action="store_true",
+                   help="replace an earlier measurement's outputs in --out (a sweep, being reproducible, "
+                        "always replaces them)")
 
 
 # ------------------------------------------------------------------------------------- measurement
@@ -271,15 +275,27 @@ def plot_sweep(path, result):
 
 # -------------------------------------------------------------------------------------------- main
 
+def check_args(args):
+    """Everything jitter can refuse before it starts (exit status 2); prepares --out."""
+    check(seed, str(args.seed), "--seed")
+    if args.daq is not None:
+        if args.baseline:
+            raise UsageError("--baseline measures the loop without a DAQ: drop --daq")
+        check(daq_url, args.daq, "--daq")
+    elif not (args.baseline or args.sweep):
+        raise UsageError("--daq URL is required (or --baseline, or --sweep)")
+    if args.sweep:
+        parse_spreads(args.spreads)
+    # A sweep is a lockstep simulation, the same every time: its old outputs go. A measurement is not.
+    prepare_out_dir(args.out, force=args.force, replace=REMOVE if args.sweep else REFUSE, who="maglev jitter")
+
+
 def main(args):
+    check_args(args)
     out = Path(args.out)
     if args.sweep:
         spreads = parse_spreads(args.spreads)
         duration = 40.0 if args.duration is None else args.duration
-        if not (math.isfinite(duration) and duration > 0):
-            raise UsageError(f"--duration {args.duration}: must be a positive number of seconds")
-        if not (math.isfinite(args.dt) and args.dt > 0):
-            raise UsageError(f"--dt {args.dt}: must be a positive number of seconds")
         if max(spreads) * 1e-6 >= args.dt and args.jitter != "delay":
             print(f"maglev jitter: sampling-instant delays beyond the period ({args.dt * 1e6:g} us) are clipped "
                   "to 0.999 dt; actuation delays may span periods (up to 100)", file=sys.stderr)
@@ -293,8 +309,7 @@ def main(args):
               f"({args.dist}, {args.jitter})", flush=True)
         result = sweep(spreads, case=args.case, dist=args.dist, which=args.jitter, duration=duration, dt=args.dt,
                        seed=args.seed, jitter_seed=args.jitter_seed, rig=rig, progress=progress)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "sweep.json").write_text(json.dumps(result, indent=2) + "\n")
+        atomic_write_text(out / "sweep.json", json.dumps(result, indent=2) + "\n")
         plot_sweep(out / "sweep.png", result)
         for law, r in result["controllers"].items():
             d = r["stage2_rms_doubling_spread_us"]
@@ -304,21 +319,16 @@ def main(args):
         return 0
 
     if args.baseline:
-        if args.daq is not None:
-            raise UsageError("--baseline measures the loop without a DAQ: drop --daq")
         args.daq = "none (baseline: empty loop body)"
     check_loop_args(args)
     duration = 10.0 if args.duration is None else args.duration
-    if not (math.isfinite(duration) and duration > 0):
-        raise UsageError(f"--duration {args.duration}: must be a positive number of seconds")
     rig = load_rig(args.rig)
     print(f"maglev jitter: {args.daq} at {args.rate:g} Hz for {duration:g} s ({args.wait})", file=sys.stderr,
           flush=True)
     result, s = measure(None if args.baseline else args.daq, rate=args.rate, duration=duration, wait=args.wait, overrun=args.overrun,
                         margin=args.spin_margin_us * 1e-6, rig=rig, seed=args.seed, rt=not args.no_rt,
                         priority=args.priority, cpu=args.cpu, sync_guard=args.sync_guard_us * 1e-6)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "jitter.json").write_text(json.dumps(result, indent=2) + "\n")
+    atomic_write_text(out / "jitter.json", json.dumps(result, indent=2) + "\n")
     plot_histograms(out / "jitter_hist.png", s,
                     f"{args.daq} at {args.rate:g} Hz, {args.wait}, {result['samples']} periods, "
                     f"{result['deadline_misses']} deadline misses")

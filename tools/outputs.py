@@ -46,7 +46,7 @@ def _say(who, text):
 
 def stale_files(folder, kinds=None):
     """The files of the given kinds (all by default) already in ``folder``, sorted by name."""
-    patterns = [p for k in (kinds or KINDS) for p in KINDS[k]]
+    patterns = [p for k in (KINDS if kinds is None else kinds) for p in KINDS[k]]
     try:
         names = [e.name for e in os.scandir(folder) if e.is_file(follow_symlinks=False) or e.is_symlink()]
     except FileNotFoundError:
@@ -96,6 +96,21 @@ def prepare_out_dir(path, kinds=None, force=False, replace=REMOVE, who="maglev")
         except OSError as exc:
             raise UsageError(f"--out {path}: cannot remove the earlier run's {name}: {exc.strerror or exc}") from None
     _say(who, f"removed the earlier run's {listed} from {path}")
+    return p
+
+
+def prepare_out_file(path, option="--out"):
+    """Check that a single output file can be written at ``path`` (its folder is created), or refuse
+    (UsageError) before anything runs."""
+    p = Path(path)
+    if p.is_dir():
+        raise UsageError(f"{option} {path}: is a folder; give a file name")
+    if p.parent.exists() and not p.parent.is_dir():
+        raise UsageError(f"{option} {path}: {p.parent} is a file, not a folder")
+    try:
+        prepare_out_dir(p.parent, kinds=())
+    except UsageError as exc:
+        raise UsageError(str(exc).replace(f"--out {p.parent}", f"{option} {path}", 1)) from None
     return p
 
 

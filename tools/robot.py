@@ -21,6 +21,8 @@ import time
 import numpy as np
 
 from hil.arm import ArmModel, ArmParams, ArmPlant, inverse_kinematics, lumped_uncertainty, reference_path
+from tools.cli import UsageError, dt_s, duration_s, seed
+from tools.outputs import REMOVE, atomic_open, atomic_write_text, check_log_fits, deferred_interrupt, prepare_out_dir
 
 LAWS = ("proposed", "nftsmc1", "nftsmc2")
 LABELS = {"proposed": "Proposed", "nftsmc1": "NFTSMC1 (38)", "nftsmc2": "NFTSMC2 (39)"}
@@ -38,9 +40,10 @@ COLUMNS = (["t [s]"] + [f"q{i} [rad]" for i in (1, 2, 3)] + [f"qd{i} [rad/s]" fo
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
-    parser.add_argument("--duration", type=float, default=20.0, metavar="S", help="run length, s (default 20)")
-    parser.add_argument("--dt", type=float, default=1e-3, metavar="S",
+    parser.add_argument("--out", required=True, metavar="DIR",
+                        help="output folder (created if missing; an earlier run's outputs in it are replaced)")
+    parser.add_argument("--duration", type=duration_s, default=20.0, metavar="S", help="run length, s (default 20)")
+    parser.add_argument("--dt", type=dt_s, default=1e-3, metavar="S",
                         help="control period = plant step, s (default 0.001)")
     parser.add_argument("--substeps", type=int, default=1, metavar="N",
                         help="RK4 steps of the plant per control period (default 1)")
@@ -48,7 +51,7 @@ def add_arguments(parser) -> None:
                         help="which law to run (default all)")
     parser.add_argument("--offset", type=float, default=0.05, metavar="RAD",
                         help="initial joint offset from the reference, rad (default 0.05)")
-    parser.add_argument("--seed", type=int, default=None,
+    parser.add_argument("--seed", type=seed, default=None,
                         help="draw the initial offsets uniformly in +-offset from this seed "
                              "(default: fixed offsets +offset, -offset, +offset)")
     parser.add_argument("--no-figures", action="store_true", help="write metrics and logs only")
@@ -141,7 +144,7 @@ def write_csv(path: str, log: dict) -> None:
     data = np.column_stack([log["t"], log["q"], log["qd"], log["qr"], log["qrd"], log["p"], log["p_ref"],
                             log["e"], log["tau"], log["delta_true"], log["delta_hat"], log["delta_star"],
                             log["s"]])
-    with open(path, "w", newline="") as f:
+    with atomic_open(path, "w", newline="") as f:
         csv.writer(f).writerow(COLUMNS)
         np.savetxt(f, data, fmt="%.10g", delimiter=",")
 
@@ -243,11 +246,13 @@ def table(result: dict) -> str:
     return "\n".join([head] + [f"{name:<{w0}}" + "".join(f"{v:>16}" for v in vals) for name, vals in rows])
 
 
-def _check_args(args):
-    from tools.cli import UsageError
+# Doubles held per simulated step while the last law runs: its rows as Python lists (about 90), their
+# array (21), the reference and its lists (about 70), and the finished logs of every law (40 each).
+_DOUBLES_PER_STEP = 190
+_DOUBLES_PER_STEP_PER_LAW = 40
 
-    if not (math.isfinite(args.duration) and args.duration > 0.0):
-        raise UsageError(f"--duration must be a positive number of seconds, got {args.duration!r}")
+
+def _check_args(args):
     if not (math.isfinite(args.dt) and 0.0 < args.dt <= 0.01):
         raise UsageError(f"--dt must be in (0, 0.01] s, got {args.dt!r}")
     n = round(args.duration / args.dt)
@@ -262,13 +267,12 @@ def _check_args(args):
 def main(args) -> int:
     _check_args(args)
     laws = LAWS if args.controller == "all" else (args.controller,)
-    try:
-        os.makedirs(args.out, exist_ok=True)
-    except OSError as exc:
-        raise OSError(f"cannot create output folder {args.out!r}") from exc
+    n = int(round(args.duration / args.dt))
+    check_log_fits(n + 1, _DOUBLES_PER_STEP + _DOUBLES_PER_STEP_PER_LAW * len(laws),
+                   f"--duration {args.duration:g} s at --dt {args.dt:g} s")
+    prepare_out_dir(args.out, replace=REMOVE, who="maglev robot")
     params = ArmParams()
     model = ArmModel(params)
-    n = int(round(args.duration / args.dt))
     ref = reference(n, args.dt, params)
     offset = initial_offset(args.offset, args.seed)
     qr = ref[2]
@@ -288,13 +292,15 @@ def main(args) -> int:
         log = simulate(law, args.dt, args.duration, offset, args.substeps, params, model, ref)
         logs[law] = log
         result["controllers"][law] = metrics(log, law, args.duration)
-        write_csv(os.path.join(args.out, f"log_{law}.csv"), log)
         print(f"{law}: {n} steps in {time.perf_counter() - t0:.2f} s wall")
-    with open(os.path.join(args.out, "metrics.json"), "w") as f:
-        json.dump(result, f, indent=2)
-        f.write("\n")
-    if not args.no_figures:
-        plot_all(args.out, logs)
+    # Ctrl-C from here on waits for the files: each is whole or absent, never cut
+    with deferred_interrupt():
+        for law, log in logs.items():
+            write_csv(os.path.join(args.out, f"log_{law}.csv"), log)
+        atomic_write_text(os.path.join(args.out, "metrics.json"), json.dumps(result, indent=2) + "\n")
+        if not args.no_figures:
+            plot_all(args.out, logs)
     print(table(result))
-    print(f"total {time.perf_counter() - t_start:.2f} s wall; wrote {args.out}")
+    what = "logs, metrics" + ("" if args.no_figures else " and figures")
+    print(f"total {time.perf_counter() - t_start:.2f} s wall; wrote {what} to {args.out}")
     return 0

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import csv
 import gc
+import inspect
 import json
 import os
 import resource
@@ -22,9 +23,9 @@ from tools.logstream import HEADER, LogStream
 
 REPO = Path(__file__).resolve().parents[2]
 
-# Row k of the fake run: t = k ms, column j = k + j/7 (17 significant digits), h_true NaN (a real card).
-FILL = """
 def fill(ring, k):
+    """Row k of the fake run: t = k ms, column j = k + j/7 (17 significant digits), h_true NaN (a real
+    card), as the ControlPeriod fills a row: then commit()."""
     o = ring.row_offset()
     d = ring.data
     d[o] = k * 1e-3
@@ -32,8 +33,9 @@ def fill(ring, k):
         d[o + j] = k + j / 7
     d[o + 1] = float("nan")
     ring.commit()
-"""
-exec(FILL)
+
+
+FILL = inspect.getsource(fill)   # the child scripts fill the same rows
 
 
 def expected(n):
