@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from firmware_py.period import COUNTER_SLOTS, LOG_COLUMNS, NCOL, LogRing
+from firmware_py.period import COUNTER_SLOTS, LOG_COLUMNS, LOG_UNITS, NCOL, LogRing
 from tools.logstream import HEADER, LogStream
 
 REPO = Path(__file__).resolve().parents[2]
@@ -48,9 +48,14 @@ def expected(n):
     return out
 
 
+def experiment_csv(log):
+    header = ",".join(f"{c} [{u}]" for c, u in zip(LOG_COLUMNS, LOG_UNITS))
+    return header + "\n" + "".join(",".join(map(repr, row)) + "\n" for row in log.tolist())
+
+
 def read_log(path):
     text = Path(path).read_text()
-    assert text.startswith(HEADER)
+    assert text.startswith(HEADER) and HEADER.startswith("t [s],h_true [m],h_meas [m],")
     assert text.endswith("\n"), "a partial last row"
     rows = list(csv.reader(text.splitlines()[1:]))
     assert all(len(r) == NCOL for r in rows)
@@ -90,10 +95,8 @@ def test_rows_stream_in_the_experiment_format(tmp_path):
         stats = s.close()
     assert stats == {"rows_written": 500, "rows_lost": 0, "error": None}
     assert same(read_log(path), expected(500))
-    # Bit for bit what tools.experiment.write_csv writes for the same log
-    from tools import experiment
-    experiment.write_csv(tmp_path / "ref.csv", expected(500))
-    assert Path(path).read_bytes() == (tmp_path / "ref.csv").read_bytes()
+    # Bit for bit the experiment's CSV: the units header, then repr of every double
+    assert Path(path).read_text() == experiment_csv(expected(500))
 
 
 CHILD = FILL + """

@@ -7,7 +7,7 @@ import signal
 import numpy as np
 import pytest
 
-from tools import experiment
+from firmware_py.period import LOG_COLUMNS, LOG_UNITS
 from tools.cli import UsageError
 from tools.outputs import (REFUSE, REMOVE, atomic_open, atomic_write_text, check_log_fits, deferred_interrupt,
                            prepare_out_dir, prepare_out_file, stale_files, write_log_csv)
@@ -94,13 +94,14 @@ def test_a_write_error_names_the_final_file(tmp_path):
     assert str(tmp_path / "missing" / "metrics.json") in one_line(e.value) and ".part" not in str(e.value)
 
 
-def test_write_log_csv_is_byte_for_byte_the_experiment_csv(tmp_path):
+def test_write_log_csv_is_the_experiment_csv(tmp_path):
     rng = np.random.default_rng(1)
     log = rng.standard_normal((25_003, 10))
     log[::7, 1] = np.nan
     write_log_csv(tmp_path / "a.csv", log)
-    experiment.write_csv(tmp_path / "b.csv", log)
-    assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
+    header = ",".join(f"{c} [{u}]" for c, u in zip(LOG_COLUMNS, LOG_UNITS))
+    text = header + "\n" + "".join(",".join(map(repr, row)) + "\n" for row in log.tolist())
+    assert (tmp_path / "a.csv").read_text() == text
     back = np.loadtxt(tmp_path / "a.csv", delimiter=",", skiprows=1)
     assert np.array_equal(back, log, equal_nan=True)
 
