@@ -68,23 +68,27 @@ class LogStream:
             raise OSError(f"cannot write the log {self.path}: {exc.strerror or exc}") from None
         mem = -1
         try:
-            os.write(fd, HEADER.encode())
-            mem = os.memfd_create("maglev-log", 0)
-            os.ftruncate(mem, size)
-            self._map = mmap.mmap(mem, size)
-            ctl_r, self._ctl_w = os.pipe()          # closed by us (or by our death): the writer's cue
-            self._status_r, status_w = os.pipe()    # the writer's error line and final stats
             try:
-                self._proc = subprocess.Popen(
-                    [sys.executable, "-m", "tools.logstream", "--writer", str(mem), str(fd), str(ctl_r),
-                     str(status_w), str(capacity_rows), str(os.getpid()), self.path],
-                    pass_fds=(mem, fd, ctl_r, status_w), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                    cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-            finally:
-                os.close(ctl_r)
-                os.close(status_w)
-        except OSError as exc:
-            raise OSError(f"cannot start the log writer for {self.path}: {exc.strerror or exc}") from None
+                os.write(fd, HEADER.encode())
+            except OSError as exc:
+                raise OSError(f"cannot write the log {self.path}: {exc.strerror or exc}") from None
+            try:
+                mem = os.memfd_create("maglev-log", 0)
+                os.ftruncate(mem, size)
+                self._map = mmap.mmap(mem, size)
+                ctl_r, self._ctl_w = os.pipe()          # closed by us (or by our death): the writer's cue
+                self._status_r, status_w = os.pipe()    # the writer's error line and final stats
+                try:
+                    self._proc = subprocess.Popen(
+                        [sys.executable, "-m", "tools.logstream", "--writer", str(mem), str(fd), str(ctl_r),
+                         str(status_w), str(capacity_rows), str(os.getpid()), self.path],
+                        pass_fds=(mem, fd, ctl_r, status_w), stdin=subprocess.DEVNULL,
+                        stdout=subprocess.DEVNULL, cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+                finally:
+                    os.close(ctl_r)
+                    os.close(status_w)
+            except OSError as exc:
+                raise OSError(f"cannot start the log writer for {self.path}: {exc.strerror or exc}") from None
         finally:
             os.close(fd)
             if mem >= 0:
@@ -294,7 +298,14 @@ def _writer_main(argv):
     except (OSError, AttributeError):
         pass
     mem, fd, ctl, status, capacity, parent = (int(a) for a in argv[:6])
-    _Writer(mem, fd, ctl, status, capacity, parent, argv[6]).run()
+    try:
+        _Writer(mem, fd, ctl, status, capacity, parent, argv[6]).run()
+    except Exception as exc:     # a bug or an unforeseen error: one line to the control side, no traceback
+        try:
+            os.write(status, (json.dumps({"error": f"the log writer for {argv[6]} failed: {exc}"}) + "\n").encode())
+        except OSError:
+            pass
+        return 1
     return 0
 
 

@@ -160,7 +160,7 @@ def write_log_csv(path, log):
 
 
 @contextlib.contextmanager
-def deferred_interrupt(signals=(signal.SIGINT, signal.SIGTERM)):
+def deferred_interrupt(signals=(signal.SIGINT, signal.SIGTERM), who="maglev"):
     """While the block writes outputs, SIGINT/SIGTERM are remembered instead of raised; after it, if
     one came, KeyboardInterrupt is raised (exit status 130) with the files complete. A second signal
     of the same kind still interrupts at once, for a write that hangs."""
@@ -170,7 +170,7 @@ def deferred_interrupt(signals=(signal.SIGINT, signal.SIGTERM)):
     def remember(signum, frame):
         came.append(signum)
         signal.signal(signum, old[signum])
-        _say("maglev", "interrupt received: finishing the output files first")
+        _say(who, "interrupt received: finishing the output files first")
     try:
         for sig in signals:
             old[sig] = signal.signal(sig, remember)

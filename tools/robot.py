@@ -294,7 +294,7 @@ def main(args) -> int:
         result["controllers"][law] = metrics(log, law, args.duration)
         print(f"{law}: {n} steps in {time.perf_counter() - t0:.2f} s wall")
     # Ctrl-C from here on waits for the files: each is whole or absent, never cut
-    with deferred_interrupt():
+    with deferred_interrupt(who="maglev robot"):
         for law, log in logs.items():
             write_csv(os.path.join(args.out, f"log_{law}.csv"), log)
         atomic_write_text(os.path.join(args.out, "metrics.json"), json.dumps(result, indent=2) + "\n")
