@@ -60,15 +60,24 @@ def run_started() -> None:
 
 # ------------------------------------------------------------------------------ argparse types
 
-def seed(text: str) -> int:
-    """--seed: an integer >= 0 (the PCG64 seeds of the emulated rig)."""
+def _integer(text: str, lo: int) -> int:
     try:
         v = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
+        v = None
+    if v is None or v < lo:
+        raise argparse.ArgumentTypeError(f"must be an integer >= {lo}, got {text!r}")
     return v
+
+
+def seed(text: str) -> int:
+    """--seed: an integer >= 0 (the PCG64 seeds of the emulated rig)."""
+    return _integer(text, 0)
+
+
+def positive_int(text: str) -> int:
+    """A count: an integer >= 1."""
+    return _integer(text, 1)
 
 
 def _finite(text: str) -> float:
@@ -94,16 +103,6 @@ def duration_s(text: str) -> float:
     v = _finite(text)
     if not 0.0 < v <= DURATION_MAX_S:
         raise argparse.ArgumentTypeError(f"must be > 0 and at most {DURATION_MAX_S:g} s, got {text!r}")
-    return v
-
-
-def positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
     return v
 
 
