@@ -82,10 +82,10 @@ def test_partial_file_takes_defaults(tmp_path):
 @pytest.mark.parametrize("text,match", [
     ("[plant]\ng = 9.81\n[motor]\nx = 1\n", r"rig file .*rig.toml: unknown section \[motor\]; valid sections: "
                                              r"\[plant\], \[sensor\], \[daq\], \[calibration\], \[safety\]"),
-    ("[daq]\nai_channel = 0\nchannel = 1\n", r"rig file .*rig.toml: \[daq\] RigMap: unknown key 'channel'"),
-    ("[plant]\nmass = -1\n", r"rig file .*rig.toml: \[plant\] PlantParams.mass: must satisfy > 0"),
-    ("[sensor]\nnoise = 1\n", r"rig file .*rig.toml: \[sensor\] SensorParams: unknown parameter 'noise'"),
-    ("[safety]\nh_max_m = 0.001\n", r"\[safety\] SafetyLimits.h_max_m: must be > h_min_m"),
+    ("[daq]\nai_channel = 0\nchannel = 1\n", r"rig file .*rig.toml: \[daq\] unknown key 'channel'"),
+    ("[plant]\nmass = -1\n", r"rig file .*rig.toml: \[plant\] mass: must satisfy > 0"),
+    ("[sensor]\nnoise = 1\n", r"rig file .*rig.toml: \[sensor\] unknown parameter 'noise'"),
+    ("[safety]\nh_max_m = 0.001\n", r"\[safety\] h_max_m: must be > h_min_m"),
     ("[daq\n", r"rig file .*rig.toml: not valid TOML"),
     ("ai_channel = 1\n", r"unknown section \[ai_channel\]"),
 ])
