@@ -292,10 +292,15 @@ def _writer_main(argv):
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     try:
-        # Inherited SCHED_FIFO or a pinned CPU belong to the control loop, not to its log.
+        # Inherited SCHED_FIFO or a pinned CPU belong to the control loop, not to its log; and the
+        # writer has the ring's seconds of slack where the loop has none, so it yields to it.
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
         os.sched_setaffinity(0, range(os.cpu_count() or 1))
     except (OSError, AttributeError):
+        pass
+    try:
+        os.nice(10)
+    except OSError:
         pass
     mem, fd, ctl, status, capacity, parent = (int(a) for a in argv[:6])
     try:
