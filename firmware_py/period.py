@@ -181,6 +181,7 @@ class ControlPeriod:
             d[o + 7] = d_true
             d[o + 8] = c.delta_star
             d[o + 9] = c.s
+            log.commit()
         return u
 
 

@@ -11,7 +11,7 @@ OURS = ("firmware_py", "drivers", "hil", "tools")
 ALLOWED = {
     "firmware_py": {"firmware_py"},
     "hil": {"hil", "firmware_py"},         # never drivers or tools
-    "drivers": {"drivers", "hil.maglev", "hil.jitter", "hil.wire", "hil.can_codec"},
+    "drivers": {"drivers", "hil.maglev", "hil.jitter", "hil.wire", "hil.can_codec", "hil.slcan"},
     "tools": set(OURS),
 }
 

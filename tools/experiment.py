@@ -9,9 +9,7 @@ controller, the figures of Figs 12-16, and the metrics table on stdout.
 from __future__ import annotations
 
 import json
-import math
 import time
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -19,10 +17,12 @@ import numpy as np
 import drivers
 from firmware_py import control
 from firmware_py.differentiator import make_estimator, spec_of
-from firmware_py.params import GAIN_CLASSES, TABLE2, MaglevModel, make_maglev_controller
-from firmware_py.period import LOG_COLUMNS, LOG_UNITS, ControlPeriod, LogRing, stuck_periods
+from firmware_py.params import TABLE2, MaglevModel, make_maglev_controller
+from firmware_py.period import LOG_COLUMNS, ControlPeriod, LogRing, stuck_periods
 from firmware_py.reference import Reference
-from tools.cli import UsageError
+from tools.cli import UsageError, daq_url, dt_s, duration_s, run_started, seed
+from tools.gains import load_gains
+from tools.outputs import REMOVE, atomic_write_text, check_log_fits, deferred_interrupt, prepare_out_dir, write_log_csv
 from tools.estimators import DEFAULT_ESTIMATORS, parse_estimator_option
 from tools.metrics import SETTLE_S, compute_metrics, onset, windows
 from tools.rigfile import load_rig
@@ -34,10 +34,10 @@ PAPER_DURATION = 40.0
 def add_arguments(p):
     p.add_argument("--case", type=int, choices=(1, 2), default=1, help="1: eqs (42)/(43); 2: eqs (44)/(45)")
     p.add_argument("--controller", default="all", choices=ALL + ("all",))
-    p.add_argument("--daq", default="sim://maglev", help="a lockstep DAQ URL (default sim://maglev)")
-    p.add_argument("--duration", type=float, default=PAPER_DURATION, help="seconds per controller (default 40)")
-    p.add_argument("--dt", type=float, default=1e-3, help="control period, s (default 0.001)")
-    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (default 0)")
+    p.add_argument("--daq", type=daq_url, default="sim://maglev", help="a lockstep DAQ URL (default sim://maglev)")
+    p.add_argument("--duration", type=duration_s, default=PAPER_DURATION, help="seconds per controller (default 40)")
+    p.add_argument("--dt", type=dt_s, default=1e-3, help="control period, s (default 0.001)")
+    p.add_argument("--seed", type=seed, default=0, help="sensor-noise seed (default 0)")
     p.add_argument("--rig", help="rig TOML file or bundled rig name (tools/rigs/)")
     p.add_argument("--gains", help="TOML file with [proposed] / [nftsmc1] / [nftsmc2] tables overriding Table 2")
     p.add_argument("--observer-form", choices=("proof", "literal"), default="proof",
@@ -48,26 +48,6 @@ def add_arguments(p):
     p.add_argument("--format", choices=("png", "svg", "pdf"), default="png", help="figure format (default png)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--out", required=True, help="output folder")
-
-
-def load_gains(path):
-    """Gains per law: Table 2 overridden by the tables of a TOML file (unknown tables/keys refused)."""
-    gains = dict(TABLE2)
-    if path is None:
-        return gains
-    try:
-        data = tomllib.loads(Path(path).read_text())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise UsageError(f"gains file {path}: {exc}") from exc
-    unknown = sorted(set(data) - set(ALL))
-    if unknown:
-        raise UsageError(f"gains file {path}: unknown table(s) {', '.join(unknown)}; valid: {', '.join(ALL)}")
-    for law, table in data.items():
-        try:
-            gains[law] = GAIN_CLASSES[law].from_dict(table, base=TABLE2[law])
-        except ValueError as exc:
-            raise UsageError(f"gains file {path}: [{law}] {exc}") from exc
-    return gains
 
 
 def run_controller(law, *, case=1, daq="sim://maglev", duration=PAPER_DURATION, dt=1e-3, seed=0, rig=None,
@@ -102,6 +82,7 @@ def run_controller(law, *, case=1, daq="sim://maglev", duration=PAPER_DURATION, 
         period = ControlPeriod(dev, ctrl, Reference(case), diff,
                                rig.calibration, dev.sensor_channel, dev.coil_channel, log=log, truth=truth,
                                h_window=(rig.safety.h_min_m, rig.safety.h_max_m), stuck_periods=stuck_periods(dt))
+        run_started()
         step = period.step
         try:
             for k in range(n):
@@ -122,14 +103,6 @@ class RunAborted(RuntimeError):
     def __init__(self, law, t, log, cause):
         super().__init__(f"{law} stopped at t = {t:.3f} s: {type(cause).__name__}: {cause}")
         self.law, self.t, self.log, self.cause = law, t, log, cause
-
-
-def write_csv(path, log):
-    header = ",".join(f"{c} [{u}]" for c, u in zip(LOG_COLUMNS, LOG_UNITS))
-    with open(path, "w") as f:
-        f.write(header + "\n")
-        # repr is the shortest text that reads back to the same double: logs compare bit for bit.
-        f.writelines(",".join(map(repr, row)) + "\n" for row in log.tolist())
 
 
 def run_experiment(case=1, controllers=ALL, daq="sim://maglev", duration=PAPER_DURATION, dt=1e-3, seed=0,
@@ -168,7 +141,8 @@ def run_experiment(case=1, controllers=ALL, daq="sim://maglev", duration=PAPER_D
         metrics["events"].append({"t_s": aborted.t, "event": "abort", "controller": aborted.law,
                                   "detail": str(aborted.cause)})
     if out is not None:
-        write_outputs(out, logs, metrics, case, figures=figures and aborted is None, fmt=fmt)
+        with deferred_interrupt(who="maglev experiment"):
+            write_outputs(out, logs, metrics, case, figures=figures and aborted is None, fmt=fmt)
     if aborted is not None:
         # Outputs are on disk; now fail as the cause did (Ctrl-C stays Ctrl-C for the CLI's exit 130).
         if isinstance(aborted.cause, KeyboardInterrupt):
@@ -222,8 +196,8 @@ def write_outputs(out, logs, metrics, case, figures=True, fmt="png"):
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     for law, log in logs.items():
-        write_csv(out / f"{law}.csv", log)
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        write_log_csv(out / f"{law}.csv", log)
+    atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
     if figures and any(len(log) > 1 for log in logs.values()):
         from tools.figures import plot_experiment
         plot_experiment(out, logs, metrics, case, fmt)
@@ -265,15 +239,17 @@ def format_table(metrics):
 
 def main(args):
     controllers = ALL if args.controller == "all" else (args.controller,)
-    if not (args.dt > 0 and math.isfinite(args.dt)):
-        raise UsageError(f"--dt {args.dt}: must be a positive number of seconds")
-    if not (args.duration > 0 and math.isfinite(args.duration)):
-        raise UsageError(f"--duration {args.duration}: must be a positive number of seconds")
     rig = load_rig(args.rig)
     gains = load_gains(args.gains)
+    estimators = parse_estimator_option(args.estimator, controllers) if args.estimator else None
+    n = int(round(args.duration / args.dt))
+    if n < 1:
+        raise UsageError(f"--duration {args.duration:g} s is shorter than one period (--dt {args.dt:g} s)")
+    # every controller's log is kept for the figures, and the one running is copied once
+    check_log_fits(n * (len(controllers) + 1), len(LOG_COLUMNS), f"--duration {args.duration:g} s at --dt {args.dt:g} s")
+    prepare_out_dir(args.out, replace=REMOVE, who="maglev experiment")
     print(f"maglev experiment: case {args.case}, {', '.join(controllers)} on {args.daq}", flush=True)
     t0 = time.perf_counter()
-    estimators = parse_estimator_option(args.estimator, controllers) if args.estimator else None
     metrics = run_experiment(case=args.case, controllers=controllers, daq=args.daq, duration=args.duration,
                              dt=args.dt, seed=args.seed, out=args.out, rig=rig, figures=not args.no_figures,
                              gains=gains, observer_form=args.observer_form, quiet=False, estimators=estimators,
@@ -282,5 +258,6 @@ def main(args):
     note = stage2_note(metrics)
     if note:
         print(note)
-    print(f"wrote {Path(args.out) / 'metrics.json'}, logs and figures in {time.perf_counter() - t0:.1f} s")
+    what = "logs" if args.no_figures else "logs and figures"
+    print(f"wrote {Path(args.out) / 'metrics.json'}, {what} in {time.perf_counter() - t0:.1f} s")
     return 0

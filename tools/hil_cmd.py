@@ -22,7 +22,7 @@ import subprocess
 import sys
 import time
 
-from tools.cli import UsageError
+from tools.cli import UsageError, dt_s, positive_int, seed
 
 
 def add_arguments(parser) -> None:
@@ -37,9 +37,9 @@ def add_arguments(parser) -> None:
     p.add_argument("--case", type=int, choices=(0, 1, 2), default=1, help="disturbance case (default 1)")
     p.add_argument("--rig", metavar="FILE",
                    help="rig TOML or bundled rig name: its [plant], [sensor] and [daq] channels")
-    p.add_argument("--seed", type=int, default=0, help="sensor noise seed (faults use their own stream of it)")
-    p.add_argument("--dt", type=float, default=1e-3, help="control period, s (default 0.001)")
-    p.add_argument("--watchdog-periods", type=int, default=100, metavar="N",
+    p.add_argument("--seed", type=seed, default=0, help="sensor noise seed (faults use their own stream of it)")
+    p.add_argument("--dt", type=dt_s, default=1e-3, help="control period, s (default 0.001)")
+    p.add_argument("--watchdog-periods", type=positive_int, default=100, metavar="N",
                    help="coil to 0 V after N control periods (of --dt) of wall time without a valid command on "
                         "the coil channel (default 100)")
     p.add_argument("--fault", metavar="SPEC", help="e.g. drop=0.1,delay_ms=2,corrupt=0.01,freeze=5.0")
@@ -98,12 +98,6 @@ def main(args) -> int:
     from hil.faults import Faults, parse_fault_spec
     from hil.links import open_link
 
-    if not (args.dt > 0.0) or args.dt > 1.0:
-        raise UsageError(f"--dt {args.dt}: must be in (0, 1] s")
-    if args.seed < 0:
-        raise UsageError(f"--seed {args.seed}: must be >= 0")
-    if args.watchdog_periods < 1:
-        raise UsageError(f"--watchdog-periods {args.watchdog_periods}: must be >= 1")
     if not (1e-6 <= args.plant_dt <= args.dt):
         raise UsageError(f"--plant-dt {args.plant_dt}: must be in [1e-6, --dt] s")
     if args.baudrate < 1:

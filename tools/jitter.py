@@ -31,7 +31,7 @@ from pathlib import Path
 
 from firmware_py import control
 from firmware_py.executive import SPIN
-from tools.cli import UsageError, check, daq_url, dt_s, duration_s, seed
+from tools.cli import UsageError, dt_s, duration_s, seed
 from tools.estimators import parse_estimator_option
 from tools.metrics import SETTLE_S, onset, windows
 from tools.outputs import REFUSE, REMOVE, atomic_write_text, prepare_out_dir
@@ -42,12 +42,15 @@ DEFAULT_SPREADS = "0,50,100,200,400"
 
 
 def add_arguments(p):
-    add_loop_arguments(p, SPIN)
+    # What to measure: a DAQ's loop, the empty loop or a lockstep sweep; --daq joins the other two so
+    # that the usage line shows the three as one required choice.
+    what = p.add_mutually_exclusive_group(required=True)
+    what.add_argument("--sweep", action="store_true", help="sweep injected jitter in lockstep instead of measuring")
+    what.add_argument("--baseline", action="store_true",
+                      help="measure the executive with an empty body (no DAQ, no controller): this machine's own jitter")
+    add_loop_arguments(p, SPIN, daq_group=what)
     p.add_argument("--duration", type=duration_s, default=None,
                    help="seconds: of the timing measurement (default 10) or of each sweep run (default 40)")
-    p.add_argument("--sweep", action="store_true", help="sweep injected jitter in lockstep instead of measuring")
-    p.add_argument("--baseline", action="store_true",
-                   help="measure the executive with an empty body (no DAQ, no controller): this machine's own jitter")
     p.add_argument("--spreads", default=DEFAULT_SPREADS, help=f"sweep: spreads in us (default {DEFAULT_SPREADS})")
     p.add_argument("--case", type=int, choices=(1, 2), default=1, help="sweep: experiment case (default 1)")
     p.add_argument("--dist", choices=("uniform", "gaussian"), default="uniform",
@@ -97,7 +100,7 @@ def measure(url, rate=1000.0, duration=10.0, wait=SPIN, overrun="skip", margin=2
         s = _Baseline(rate, duration, wait, overrun, margin)
     else:
         s = Session(url, law=control.PROPOSED, case=1, rate=rate, wait=wait, overrun=overrun, margin=margin,
-                    rig=rig, seed=seed, duration=duration, keep_log=False, estimator=estimator)
+                    rig=rig, seed=seed, duration=duration, estimator=estimator)
     before = _proc_stat()
     s.run(rt=rt, priority=priority, cpu=cpu)
     t = s.timing()
@@ -280,15 +283,13 @@ def plot_sweep(path, result):
 
 def check_args(args):
     """Everything jitter can refuse before it starts (exit status 2); prepares --out."""
-    check(seed, str(args.seed), "--seed")
-    if args.daq is not None:
-        if args.baseline:
-            raise UsageError("--baseline measures the loop without a DAQ: drop --daq")
-        check(daq_url, args.daq, "--daq")
-    elif not (args.baseline or args.sweep):
-        raise UsageError("--daq URL is required (or --baseline, or --sweep)")
     if args.sweep:
         parse_spreads(args.spreads)
+        duration = 40.0 if args.duration is None else args.duration
+        if windows(args.case, duration)["stage2"] is None:
+            raise UsageError(f"--duration {duration:g}: a sweep scores stage 2, which starts "
+                             f"{SETTLE_S:g} s after the disturbance onset at {onset(args.case):g} s; give a longer "
+                             "--duration (default 40)")
     # A sweep is a lockstep simulation, the same every time: its old outputs go. A measurement is not.
     prepare_out_dir(args.out, force=args.force, replace=REMOVE if args.sweep else REFUSE, who="maglev jitter")
 
@@ -299,10 +300,6 @@ def main(args):
     if args.sweep:
         spreads = parse_spreads(args.spreads)
         duration = 40.0 if args.duration is None else args.duration
-        if windows(args.case, duration)["stage2"] is None:
-            raise UsageError(f"--duration {duration:g}: a sweep scores stage 2, which starts "
-                             f"{SETTLE_S:g} s after the disturbance onset at {onset(args.case):g} s; give a longer "
-                             "--duration (default 40)")
         if max(spreads) * 1e-6 >= args.dt and args.jitter != "delay":
             print(f"maglev jitter: sampling-instant delays beyond the period ({args.dt * 1e6:g} us) are clipped "
                   "to 0.999 dt; actuation delays may span periods (up to 100)", file=sys.stderr)

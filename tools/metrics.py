@@ -198,3 +198,17 @@ def read_csv_chunks(path, chunk_rows=200_000):
             yield np.loadtxt(lines, delimiter=",", ndmin=2)
             if len(lines) < chunk_rows:
                 return
+
+
+def read_csv_decimated(path, max_rows, chunk_rows=200_000):
+    """A log CSV as one array of at most about max_rows rows: every k-th row of a longer one (for
+    figures), so that drawing a day-long run needs no day-long array."""
+    with open(path, "rb") as f:
+        n = sum(chunk.count(b"\n") for chunk in iter(lambda: f.read(1 << 20), b"")) - 1
+    k = max(1, -(-n // max_rows))
+    parts, seen = [], 0
+    for rows in read_csv_chunks(path, chunk_rows):
+        first = (-seen) % k
+        parts.append(rows[first::k])
+        seen += len(rows)
+    return np.concatenate(parts) if parts else np.empty((0, 10))

@@ -5,14 +5,23 @@
 
 The loop body is firmware_py.period.ControlPeriod, the object the lockstep experiment runs, here on
 absolute deadlines (firmware_py.executive). The outputs in --out are those of ``maglev experiment``
-for one controller (``<law>.csv``, ``metrics.json``, the figures, written by tools.experiment's
-functions) plus ``timing.json`` (period error, compute and I/O time percentiles, deadline misses,
+for one controller (``<law>.csv``, ``metrics.json``, the figures) plus ``timing.json`` (period error,
+compute and I/O time percentiles, deadline misses, the link's late samples, the rig's events,
 real-time set-up granted/refused, CPU share). A progress line (time, tracking error, voltage,
 misses) goes to stderr a few times per second, from the executive's slack (outside the timed part).
 
+The log streams to ``<law>.csv`` during the run (tools.logstream: a writer process drains the
+period's ring, flushed every 0.1 s, fsync'd every second), so a kill -9 loses at most the last
+moment and memory does not grow with the run's length. The metrics are computed from that file,
+in chunks, after the run; metrics.json is written last, whole (a temporary name, then a rename).
+The output folder is checked before the DAQ is opened, and an earlier run's outputs in it are
+refused unless --force: a rig run is not reproducible, so nothing of one is replaced by accident.
+
 Ctrl-C (or SIGTERM) stops the loop at the next period boundary: coil to 0 V, log flushed, outputs
-written, one line on stderr, exit status 130. A safety trip (measured h outside the rig's window)
-or a DAQ error also writes the outputs recorded so far, then fails with one line (exit 1).
+written, one line on stderr, exit status 130. A safety trip (measured h outside the rig's window, a
+stuck sensor), a fault the rig reports (its watchdog, a frozen sensor), a DAQ error or a log that
+could not be written (a full disk) also writes the outputs recorded so far, then fails with one
+line (exit 1).
 
 On a DAQ without a truth channel (a real card) the logs' h_true column is NaN, and the metrics and
 figures use the measured position instead (metrics.json says so in "error_source").
@@ -26,10 +35,7 @@ import json
 import math
 import signal
 import sys
-from array import array
 from pathlib import Path
-
-import numpy as np
 
 import drivers
 from firmware_py import control
@@ -38,19 +44,24 @@ from firmware_py.executive import CATCHUP, SKIP, SLEEP, SPIN, Executive, TimingS
 from firmware_py.params import TABLE2, MaglevModel, make_maglev_controller
 from firmware_py.period import NCOL, ControlPeriod, LogRing, SafetyTrip, stuck_periods
 from firmware_py.reference import Reference
-from tools.cli import UsageError
+from tools.cli import UsageError, daq_url, duration_s, run_started, seed
 from tools.estimators import DEFAULT_ESTIMATORS, parse_estimator_option
-from tools.metrics import compute_metrics
+from tools.gains import load_gains
+from tools.logstream import LogStream
+from tools.metrics import metrics_from_csv, read_csv_decimated
+from tools.outputs import REFUSE, atomic_write_text, deferred_interrupt, prepare_out_dir
 from tools.rigfile import load_rig
 
-DRAIN_EVERY = 100          # slots between two log drains in the slack (about 50 us of work)
+POLL_EVERY = 100           # slots between two looks at the log writer's health, in the slack
+RING_SECONDS = 10.0        # the streamed log's ring: how far the writer may fall behind
+FIGURE_ROWS = 400_000      # rows drawn at most; a longer run's figures take every k-th row
 
-RING_SECONDS = 10.0        # log ring capacity when the run has no fixed duration
 
-
-def add_loop_arguments(p, wait_default):
-    """Options shared by ``maglev run`` and ``maglev jitter``."""
-    p.add_argument("--daq", help="DAQ URL, e.g. sim://maglev, hil-serial:/dev/pts/5, comedi:/dev/comedi0")
+def add_loop_arguments(p, wait_default, daq_group=None):
+    """Options shared by ``maglev run`` and ``maglev jitter``; ``daq_group``: a required mutually
+    exclusive group to put --daq in (jitter: --daq, --baseline or --sweep), else --daq is required."""
+    (daq_group or p).add_argument("--daq", required=daq_group is None, type=daq_url, metavar="URL",
+                                  help="DAQ URL, e.g. sim://maglev, hil-serial:/dev/pts/5, comedi:/dev/comedi0")
     p.add_argument("--rate", type=float, default=1000.0, help="loop rate, Hz (default 1000)")
     p.add_argument("--wait", choices=(SLEEP, SPIN), default=wait_default,
                    help=f"sleep: sleep to each deadline (little CPU, wake-up latency); spin: sleep to "
@@ -63,7 +74,7 @@ def add_loop_arguments(p, wait_default):
     p.add_argument("--estimator", metavar="SPEC",
                    help="velocity estimator (svf:HZ, fo:MS ms, levant:L); default the controller's own, chosen "
                         "by `maglev estimators scan`")
-    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed of an emulated rig (sim://; default 0)")
+    p.add_argument("--seed", type=seed, default=0, help="sensor-noise seed of an emulated rig (sim://; default 0)")
     p.add_argument("--priority", type=int, default=80, help="SCHED_FIFO priority to ask for (default 80)")
     p.add_argument("--cpu", type=int, default=-1, help="CPU to pin the loop to (default -1: the last allowed one)")
     p.add_argument("--no-rt", action="store_true", help="skip the real-time set-up (SCHED_FIFO, mlockall, ...)")
@@ -74,9 +85,10 @@ def add_arguments(p):
     add_loop_arguments(p, SLEEP)
     p.add_argument("--controller", default=control.PROPOSED, choices=control.LAWS, help="default proposed")
     p.add_argument("--case", type=int, choices=(1, 2), default=1, help="reference (43) or (45); sim:// also its disturbance")
-    p.add_argument("--duration", type=float, help="seconds to run (default: until Ctrl-C)")
+    p.add_argument("--duration", type=duration_s, help="seconds to run (default: until Ctrl-C)")
     p.add_argument("--gains", help="TOML file with [proposed] / [nftsmc1] / [nftsmc2] tables overriding Table 2")
-    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--format", choices=("png", "svg", "pdf"), default="png", help="figure format (default png)")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--force", action="store_true", help="replace the outputs an earlier run left in --out")
 
 
@@ -86,8 +98,6 @@ def estimator_arg(text, law):
 
 
 def check_loop_args(args):
-    if args.daq is None:
-        raise UsageError("--daq URL is required")
     if not (math.isfinite(args.rate) and 0.0 < args.rate <= 100e3):
         raise UsageError(f"--rate {args.rate}: must be a rate in Hz, 0 < rate <= 100000")
     margin = args.spin_margin_us * 1e-6
@@ -102,8 +112,9 @@ class Session:
     """A real-time loop of one controller on one DAQ: set up, run (until done or stopped), results."""
 
     def __init__(self, daq_url, law=control.PROPOSED, case=1, rate=1000.0, wait=SLEEP, overrun=SKIP,
-                 margin=200e-6, rig=None, seed=0, duration=None, gains=None, keep_log=True, progress=None,
+                 margin=200e-6, rig=None, seed=0, duration=None, gains=None, log_path=None, progress=None,
                  estimator=None):
+        """``log_path``: stream the log there (tools.logstream); None keeps only a short ring (jitter)."""
         self.url = daq_url
         self.seed = seed
         self.law = law
@@ -111,9 +122,9 @@ class Session:
         self.dt = 1.0 / rate
         self.rig = rig if rig is not None else load_rig(None)
         self.n = None if duration is None else max(1, int(round(duration / self.dt)))
-        self.keep_log = keep_log
         self.progress = progress
-        self.store = array("d")         # drained log rows, host side
+        self.stream = None
+        self.log_stats = None
         model = MaglevModel(u_max=self.rig.safety.u_max_v)
         self.ctrl = make_maglev_controller(law, self.dt, gains=gains, model=model)
         # case/seed/dt only where the backend takes them (an emulator), never to a real card.
@@ -123,11 +134,11 @@ class Session:
         self.daq = drivers.open_daq(daq_url, rig=self.rig, **kwargs)
         try:
             self.has_truth = self.daq.truth() is not None
-            if keep_log:
-                cap = self.n if self.n is not None else int(RING_SECONDS / self.dt)
+            if log_path is not None:
+                self.stream = LogStream(log_path, int(RING_SECONDS / self.dt))
+                self.log = self.stream.ring
             else:
-                cap = 1024   # the body logs as in the experiment; the rows are not kept
-            self.log = LogRing(cap)
+                self.log = LogRing(1024)   # the body logs as in the experiment; the rows are not kept
             rm = self.rig.daq
             diff = make_estimator(estimator or DEFAULT_ESTIMATORS[law], self.dt)
             self.estimator = spec_of(diff)
@@ -136,22 +147,24 @@ class Session:
                                         truth=self.has_truth,
                                         h_window=(self.rig.safety.h_min_m, self.rig.safety.h_max_m),
                                         stuck_periods=stuck_periods(self.dt))
-            slack = self._slack if (keep_log or progress is not None) else None
+            slack = self._slack if (self.stream is not None or progress is not None) else None
             self.exe = Executive(self.period, self.dt, wait=wait, overrun=overrun, margin=margin,
                                  stats=TimingStats(self.dt), slack=slack, slack_guard=300e-6)
         except BaseException:
+            if self.stream is not None:
+                self.stream.close()
             self.daq.close()
             raise
         self.rt_setup = {}
         self.error = None
         self.interrupted = False
 
-    def _sink(self, row):
-        self.store.frombytes(row.cast("B"))
-
     def _slack(self, k):
-        if self.keep_log and k % DRAIN_EVERY == 0:
-            self.log.drain(self._sink)
+        if self.stream is not None and k % POLL_EVERY == 0 and self.error is None:
+            err = self.stream.poll()
+            if err is not None:     # a full disk: stop, 0 V, keep what was written
+                self.error = OSError(err)
+                self.exe.request_stop()
         if self.progress is not None:
             self.progress.maybe(k, self)
 
@@ -189,11 +202,21 @@ class Session:
                 except (drivers.DaqError, OSError) as exc:
                     if self.error is None:
                         self.error = exc
-            if self.keep_log:
-                self.log.drain(self._sink)
+            if self.stream is not None:
+                self.log_stats = self.stream.close()
+                if self.log_stats["error"] and self.error is None:
+                    self.error = OSError(self.log_stats["error"])
             if self.progress is not None:
                 self.progress.done(self)
         return self
+
+    @property
+    def last_t(self):
+        """Grid time of the last period logged (0.0 before any)."""
+        log = self.log
+        if log.written == 0:
+            return 0.0
+        return log.data[((log.written - 1) % log.capacity) * NCOL]
 
     def link_counts(self):
         """What a link DAQ counted of lateness and faults (empty for sim:// and comedi:)."""
@@ -208,20 +231,17 @@ class Session:
         out = [{"t_s": e["at"] - t0, "event": e["event"], "detail": e["detail"]}
                for e in getattr(self.daq, "events", ())]
         if self.error is not None:
-            rows = self.log.written
-            out.append({"t_s": rows * self.dt, "event": "abort", "detail": str(self.error)})
+            out.append({"t_s": self.last_t, "event": "abort", "detail": str(self.error)})
         return out
-
-    def log_array(self):
-        a = np.frombuffer(self.store, dtype=np.float64).reshape(-1, NCOL).copy()
-        return a
 
     def timing(self):
         d = self.exe.stats.as_dict()
         d.update(rate_hz=1.0 / self.dt, wait=self.exe.wait, overrun=self.exe.overrun,
                  spin_margin_us=self.exe.margin * 1e6, daq=self.url, controller=self.law,
-                 rt_setup=self.rt_setup, log_rows_lost=self.log.lost, interrupted=self.interrupted,
-                 link=self.link_counts(), events=self.events())
+                 rt_setup=self.rt_setup, interrupted=self.interrupted, link=self.link_counts(),
+                 events=self.events(), estimator=self.estimator)
+        if self.log_stats is not None:
+            d.update(log_rows_written=self.log_stats["rows_written"], log_rows_lost=self.log_stats["rows_lost"])
         return d
 
 
@@ -261,60 +281,77 @@ class Progress:
             self.stream.flush()
 
 
-def write_run_outputs(out, session, case, figures=True, gains=None):
-    """<law>.csv, metrics.json and the figures (tools.experiment's writers), plus timing.json."""
+def write_run_outputs(out, session, case, figures=True, gains=None, fmt="png"):
+    """timing.json, metrics.json (from the streamed CSV, in chunks) and the figures; the CSV is
+    already on disk. metrics.json goes last."""
     from tools import experiment
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     law = session.law
-    log = session.log_array()
     timing = session.timing()
-    (out / "timing.json").write_text(json.dumps(timing, indent=2) + "\n")
-    if len(log) < 2:
-        experiment.write_csv(out / f"{law}.csv", log)
+    atomic_write_text(out / "timing.json", json.dumps(timing, indent=2) + "\n")
+    rows = (session.log_stats or {}).get("rows_written") or 0
+    if rows < 2:
         return None
-    scored = log
-    if not session.has_truth:
-        scored = log.copy()
-        scored[:, 1] = scored[:, 2]
-    duration = float(log[-1, 0]) + session.dt   # the grid's span: skipped slots are time too
+    csv = session.stream.path
     law_gains = (gains or TABLE2)[law]
-    controllers = {law: compute_metrics(law, scored, case, session.dt, session.rig.safety.u_max_v, law_gains)}
-    controllers[law]["estimator"] = session.estimator
-    metrics = experiment.metrics_document(case, session.dt, duration, session.url, controllers, realtime=True,
+    # On a real card (no truth) the metrics score the measured position, and metrics.json says so.
+    m = metrics_from_csv(csv, law, case, session.dt, session.rig.safety.u_max_v, law_gains,
+                         use_measured=not session.has_truth)
+    m["estimator"] = session.estimator
+    duration = session.last_t + session.dt     # the grid's span: skipped slots are time too
+    metrics = experiment.metrics_document(case, session.dt, duration, session.url, {law: m}, realtime=True,
                                           error_source="truth" if session.has_truth else "measured",
                                           events=timing["events"],
                                           provenance=experiment.provenance(session.rig, {law: law_gains}, session.seed,
-                                                                           {law: session.estimator}))
-    experiment.write_outputs(out, {law: scored}, metrics, case, figures=figures)
+                                                                           {law: session.estimator}),
+                                          log={"rows": rows, "rows_lost": session.log_stats["rows_lost"]})
+    if figures:
+        from tools.figures import plot_experiment
+        log = read_csv_decimated(csv, FIGURE_ROWS)
+        if not session.has_truth:
+            log[:, 1] = log[:, 2]
+        plot_experiment(out, {law: log}, metrics, case, fmt)
+    atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
     return metrics
 
 
 def main(args):
     check_loop_args(args)
-    from tools.experiment import load_gains
     gains = load_gains(args.gains)
     rig = load_rig(args.rig)
+    estimator = estimator_arg(args.estimator, args.controller)
+    out = prepare_out_dir(args.out, force=args.force, replace=REFUSE, who="maglev run")
     s = Session(args.daq, law=args.controller, case=args.case, rate=args.rate, wait=args.wait,
                 overrun=args.overrun, margin=args.spin_margin_us * 1e-6, rig=rig, seed=args.seed,
-                duration=args.duration, gains=gains[args.controller], keep_log=True, progress=Progress())
+                duration=args.duration, gains=gains[args.controller], log_path=out / f"{args.controller}.csv",
+                progress=Progress(), estimator=estimator)
+    run_started()
     until = f"for {args.duration:g} s" if args.duration else "until Ctrl-C"
     print(f"maglev run: {args.controller} on {args.daq} at {args.rate:g} Hz ({args.wait}, {args.overrun}) {until}",
           file=sys.stderr, flush=True)
     s.run(rt=not args.no_rt, priority=args.priority, cpu=args.cpu)
-    metrics = write_run_outputs(args.out, s, args.case, figures=not args.no_figures, gains=gains)
+    with deferred_interrupt(who="maglev run"):
+        metrics = write_run_outputs(out, s, args.case, figures=not args.no_figures, gains=gains, fmt=args.format)
     from tools.experiment import stage2_note
     note = metrics and stage2_note(metrics)
     if note:
         print(f"maglev run: {note}", file=sys.stderr)
     st = s.exe.stats
-    rows = len(s.store) // NCOL
+    rows = s.log_stats["rows_written"]
+    lost = s.log_stats["rows_lost"]
     if s.error is not None:
-        raise RuntimeError(f"stopped after {rows} periods, outputs written to {args.out}: {s.error}") from s.error
+        raise RunFailed(f"{s.error}; coil set to 0 V, {rows} periods written to {out}")
+    if lost:
+        raise RunFailed(f"the log writer fell behind and {lost} rows were lost (the rest, {rows} periods, "
+                        f"are in {out})")
     if s.interrupted:
         print(f"maglev run: interrupted at t = {rows * s.dt:.3f} s; coil set to 0 V, {rows} periods "
-              f"({st.misses} deadline misses) written to {args.out}", file=sys.stderr)
+              f"({st.misses} deadline misses) written to {out}", file=sys.stderr)
         return 130
-    print(f"maglev run: {rows} periods, {st.misses} deadline misses; wrote {args.out}", file=sys.stderr)
+    print(f"maglev run: {rows} periods, {st.misses} deadline misses; wrote {out}", file=sys.stderr)
     return 0
+
+
+class RunFailed(RuntimeError):
+    """The run ended on a fault; its outputs are written. One line, exit status 1."""

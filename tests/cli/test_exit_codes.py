@@ -102,6 +102,13 @@ for cmd, base in (("run", RUN), ("jitter", JIT), ("check", ["check"])):
 case("jitter-baseline-with-daq", *JIT, "--baseline", *SIM, "--out", "{out}")
 case("bench-repeats", *BENCH, "--repeats", "1")
 case("unknown-option", *EXP, "--no-such-option", "--out", "{out}")
+case("estimators-duration-tiny", "estimators", "scan", "--duration", "0")
+case("estimators-duration-without-stage-2", "estimators", "scan", "--duration", "10")
+case("estimators-unknown-case", "estimators", "scan", "--cases", "3")
+case("estimators-seed-negative", "estimators", "scan", "--seeds", "-1")
+case("plot-not-a-folder", "plot", "{file}")
+case("plot-no-metrics", "plot", "{out}")
+case("hil-soak-unknown-link", "hil", "soak", "--links", "usb", "--out", "{out}")
 
 
 @pytest.fixture(scope="module")

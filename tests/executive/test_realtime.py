@@ -21,14 +21,14 @@ ROOT = Path(__file__).resolve().parents[2]
 MAGLEV = [sys.executable, "-m", "tools.cli"]
 
 
-def test_smoke_two_seconds_at_1khz_on_sim():
+def test_smoke_two_seconds_at_1khz_on_sim(tmp_path):
     # In a thread of its own, which may get SCHED_FIFO and a CPU (per-thread on Linux) without
     # touching the pytest process; nothing is locked in memory.
     box = {}
 
     def work():
         box["rt"] = realtime_setup(lock_memory=False)
-        s = Session("sim://maglev", rate=1000.0, wait="spin", duration=2.0, keep_log=True)
+        s = Session("sim://maglev", rate=1000.0, wait="spin", duration=2.0, log_path=tmp_path / "log.csv")
         s.run(rt=False)
         box["s"] = s
     th = threading.Thread(target=work)
@@ -45,8 +45,8 @@ def test_smoke_two_seconds_at_1khz_on_sim():
     assert st.period_error.n == st.periods and st.period_error.min >= 0.0
     assert st.misses < 1000, f"{st.misses} deadline misses in 2000 periods (> 50 %)"
     assert st.period_error.percentile(0.5) < 200e-6
-    log = s.log_array()
-    assert log.shape == (st.periods, len(LOG_COLUMNS))
+    log = np.loadtxt(tmp_path / "log.csv", delimiter=",", skiprows=1, ndmin=2)
+    assert log.shape == (st.periods, len(LOG_COLUMNS)) and s.log_stats["rows_lost"] == 0
     assert np.all(np.diff(log[:, 0]) > 0) and log[-1, 0] <= (2000 - 1) * 1e-3 + 1e-12
     # The loop did control the ball: it left the stand (26 mm) towards the 12.5..17.5 mm reference.
     assert log[-1, 1] < 0.022

@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from firmware_py.period import LOG_COLUMNS
+from firmware_py.period import LOG_COLUMNS, LOG_UNITS
 from tools import experiment
 from tools.cli import main as cli
 
@@ -39,7 +39,7 @@ def test_short_experiment_writes_schema_logs_and_figures(tmp_path, capsys):
     assert m["controllers"]["nftsmc1"]["observer_rms"] is None
     for law in m["controllers"]:
         lines = (tmp_path / f"{law}.csv").read_text().splitlines()
-        assert lines[0] == ",".join(f"{c} [{u}]" for c, u in zip(LOG_COLUMNS, experiment.LOG_UNITS))
+        assert lines[0] == ",".join(f"{c} [{u}]" for c, u in zip(LOG_COLUMNS, LOG_UNITS))
         assert len(lines) == 1 + 3000
     for fig in ("fig12_position", "fig13_error", "fig14_voltage", "fig15_observer", "fig16_adaptive_gain"):
         assert (tmp_path / f"{fig}.png").stat().st_size > 10_000

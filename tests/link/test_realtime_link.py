@@ -73,13 +73,18 @@ def test_a_silent_link_is_counted_then_trips_past_its_budget_naming_it(served):
 
 def test_a_late_answer_keeps_the_grid_and_is_used_when_it_comes(served):
     emu = served("serial", mode="realtime", watchdog_s=100)
-    with drivers.open_daq(emu.url + "?timeout=0.0001&silence=1") as daq:
+    with drivers.open_daq(emu.url + "?silence=1") as daq:
+        daq.read_ai(0)
+        emu.faults.delay_s = 0.002                   # every answer from now on arrives 2 ms late
+        periods = []
         for _ in range(200):
             daq.read_ai(0)
+            periods.append(daq._period)
             daq.write_ao(0, 1.0)
         st = daq.stats
-        assert st["late_samples"] > 0                 # 0.1 ms is shorter than this machine's round trip
-        assert st["held_uses"] <= st["late_samples"] and st["timeouts"] == 0
+        assert st["late_samples"] >= 150 and st["timeouts"] == 0
+        assert periods[-1] > periods[0] + 100        # the late answers were taken as they came
+        assert st["held_uses"] < st["late_samples"]  # ... so most late reads still got a new sample
 
 
 def test_timeout_past_the_silence_budget_is_refused(served):
