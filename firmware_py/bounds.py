@@ -1,4 +1,4 @@
-"""Settling-time bounds (8), (10), (21), (30), (31), computed honestly (DESIGN.md 6.4).
+"""Settling-time bounds (8), (10), (21), (30), (31), computed honestly (docs/paper-notes.md, item 4).
 
 The paper's delta in (8), (21), (31) is omega. Each function returns a ``Bound``: ``seconds`` is a
 bound that the derivation really supports (or None), ``printed`` the paper's formula evaluated as
@@ -8,7 +8,7 @@ printed, and ``note`` says where they differ:
   When |q0| <= eps there is no first phase; the printed formula then adds a negative number and is not
   a bound (it can even be negative). The honest bound is |q0|^(1-omega) / (beta (1-omega)), the
   second phase started at |q0|. With Table 2, eps = 1 (in SI units) so every millimetre-size error
-  lies in this case (DESIGN.md 6.5).
+  lies in this case (docs/paper-notes.md, item 5).
 * (10)/(30): the phase |q| < 1 of Lemma 2 takes exactly ln(1 + alpha/beta) / (alpha (1-lambda)); the
   printed formula divides by beta instead. That is still a bound when alpha >= beta (as in Tables 1
   and 2), and is flagged as too small when alpha < beta.

@@ -3,7 +3,7 @@
 Every axis computes w = Delta_hat - x_r'' + n + R(s), where s' = x_e'' + n is the surface derivative
 ((22) or the derivative of (47)) and R the reaching part; the input is then
 u_d = -(1/a(x)) (b_n(x) + w), with the switching terms inside the bracket for all three laws
-(DESIGN.md section 6.2). For the maglev a = -Gamma_hat/h^2, b_n = g, u = sqrt(u_d) (41, 47, 48); for
+(docs/paper-notes.md, item 2). For the maglev a = -Gamma_hat/h^2, b_n = g, u = sqrt(u_d) (41, 47, 48); for
 the arm a = M_hat^-1 (34).
 
 * ``NftsmAxis``: the NFTSM surface (19)/(22) with either the proposed law's finite-time disturbance
@@ -18,7 +18,7 @@ appear here written out, beside their reference forms fmath.fal and fmath.reachi
 Lemma simulations use and the tests hold both against. Plain floats only; every state is an
 attribute created in __init__, and eval() creates no container or object.
 
-The observer's sliding variable varpi has two forms (DESIGN.md section 6.1):
+The observer's sliding variable varpi has two forms (docs/paper-notes.md, item 1):
 
 * ``PROOF`` (default): varpi = Delta_hat - Delta, the quantity the proof (14)-(16) works with, formed
   from the one-period increment of v_tilde plus the N3 terms (the first line of (12) without its
@@ -70,7 +70,7 @@ class NftsmAxis:
                 Delta0, Delta_d, psi0, rho, k0, k1, kappa, theta)             of (17)-(18), or None
     reach    = (alpha2, beta2, phi2, lambda2)                                 of (26)
     lam, k_sw: Lambda and Delta* + nu of (39)/(48) (NFTSMC2 only)
-    init     = (Delta*(0), Delta_hat(0), Delta_1(0), xi(0))                   (DESIGN.md 6.7)
+    init     = (Delta*(0), Delta_hat(0), Delta_1(0), xi(0))                   (docs/paper-notes.md, item 7)
     """
 
     def __init__(self, dt, surface, observer=None, form=PROOF, reach=(1.0, 1.0, 2.0, 0.5), lam=0.0, k_sw=0.0,

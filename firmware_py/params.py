@@ -76,7 +76,7 @@ def _exp_guard(owner: str, rate_name: str, rate: float, eps: float) -> None:
 @dataclass(frozen=True)
 class ProposedGains(_Gains):
     """Proposed law: surface (19), reaching law (26), observer (11)-(12), adaptive law (17)-(18),
-    and the initial states the paper leaves open (DESIGN.md 6.7). Defaults are Table 2 (maglev).
+    and the initial states the paper leaves open (docs/paper-notes.md, item 7). Defaults are Table 2 (maglev).
     The (11) gains alpha3..omega3 are validated and kept for the record, but reach no output: (11)'s
     N3 term cancels in the observer's varpi (firmware_py/control.py)."""
 

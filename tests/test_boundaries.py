@@ -1,4 +1,4 @@
-"""The package boundaries of DESIGN.md section 3, checked on every import statement of the tree."""
+"""The package boundaries of docs/architecture.md, Packages, checked on every import statement of the tree."""
 import ast
 from pathlib import Path
 

@@ -3,7 +3,7 @@
 Stage 1 (t < 20 s): no external disturbance; stage 2 (t >= 20 s): eq (42) (case 1) or eq (44)
 (case 2), applied by the emulated rig. Each controller runs from the same initial state (ball on the
 stand, 26 mm) on a freshly opened DAQ with the same seed, through the same ControlPeriod the
-real-time executive uses. Outputs in --out: metrics.json (DESIGN.md section 4), one CSV log per
+real-time executive uses. Outputs in --out: metrics.json (docs/outputs.md), one CSV log per
 controller, the figures of Figs 12-16, and the metrics table on stdout.
 """
 from __future__ import annotations
@@ -224,6 +224,7 @@ def format_table(metrics):
         ("saturation fraction", lambda m: m["saturation_fraction"]),
         ("observer RMS [m/s^2]", lambda m: m["observer_rms"]),
         ("settling bound (31) [s]", lambda m: m["settling_bound_s"]),
+        ("Theorem 1 fails, stage 2", lambda m: m.get("theorem1_violated_fraction")),
     ]
 
     def fmt(x):

@@ -331,8 +331,16 @@ def main(args):
     print(f"maglev run: {args.controller} on {args.daq} at {args.rate:g} Hz ({args.wait}, {args.overrun}) {until}",
           file=sys.stderr, flush=True)
     s.run(rt=not args.no_rt, priority=args.priority, cpu=args.cpu)
-    with deferred_interrupt(who="maglev run"):
-        metrics = write_run_outputs(out, s, args.case, figures=not args.no_figures, gains=gains, fmt=args.format)
+    try:
+        with deferred_interrupt(who="maglev run"):
+            metrics = write_run_outputs(out, s, args.case, figures=not args.no_figures, gains=gains,
+                                        fmt=args.format)
+    except OSError as exc:
+        if s.error is None:
+            raise
+        # The run's own fault (a full disk stopped the log) comes first; that the summaries could not
+        # be written either follows from it.
+        raise RunFailed(f"{s.error}; coil set to 0 V; {exc}") from None
     from tools.experiment import stage2_note
     note = metrics and stage2_note(metrics)
     if note:

@@ -1,4 +1,4 @@
-"""Lemma 1 (7) and Lemma 2 (9) against their bounds (8) and (10); the observer erratum (DESIGN.md 6.1)."""
+"""Lemma 1 (7) and Lemma 2 (9) against their bounds (8) and (10); the observer erratum (docs/paper-notes.md, item 1)."""
 import math
 
 import numpy as np
@@ -60,7 +60,7 @@ def test_total_bound_31_is_30_plus_21():
     g = TABLE2["proposed"]
     tot = bounds.total_bound(0.011, g)
     assert tot.seconds == pytest.approx(bounds.reaching_bound(g).seconds + bounds.surface_bound(0.011, g).seconds)
-    assert tot.vacuous  # 11 mm < eps = 1 m in SI units (DESIGN.md 6.5)
+    assert tot.vacuous  # 11 mm < eps = 1 m in SI units (docs/paper-notes.md, item 5)
 
 
 def known_delta(t):

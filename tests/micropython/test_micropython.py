@@ -95,7 +95,7 @@ except StepInputError as e:
 
 @pytest.mark.parametrize("module", STEP_MODULES)
 def test_step_path_imports_only_math_and_itself(module):
-    """No numpy, dataclasses or typing where the step runs (DESIGN.md section 3)."""
+    """No numpy, dataclasses or typing where the step runs (docs/architecture.md, Packages)."""
     tree = ast.parse((ROOT / "firmware_py" / f"{module}.py").read_text())
     for node_ in ast.walk(tree):
         if isinstance(node_, ast.Import):
