@@ -25,7 +25,8 @@ from hil.slcan import parse_frame, slcan_line
 
 from .board import PCI1711
 from .errors import DaqBusyError, DaqLinkError, DaqValueError
-from .hil_serial import LINK_OPTIONS, LinkDAQ, _flag, lock_exclusive, mark_tty_exclusive, release_exclusive
+from .hil_serial import (LINK_OPTIONS, LinkDAQ, _flag, lock_exclusive, mark_tty_exclusive, read_tty,
+                         release_exclusive)
 
 _MAX_LINE = 64
 
@@ -136,19 +137,13 @@ class HilCanDAQ(LinkDAQ):
 
     def _poll_lines(self, timeout: float) -> None:
         """Read what the tty holds (waiting up to timeout for the first byte) and decode its lines."""
-        fd = self._fd
         try:
-            if not select.select([fd], [], [], timeout if timeout > 0.0 else 0.0)[0]:
-                return
-            try:
-                data = os.read(fd, 65536)
-            except BlockingIOError:
-                return
-            if not data:   # readable yet empty: the emulator's side hung up
-                raise OSError("end of file")
+            data = read_tty(self._fd, timeout)
         except OSError as exc:
             self.stats["link_errors"] += 1
             raise DaqLinkError(f"{self.link_name}: the emulator closed the link ({exc})") from exc
+        if not data:
+            return
         buf = self._rxbuf
         buf += data
         dec = self._dec.feed

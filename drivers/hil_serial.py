@@ -105,6 +105,22 @@ def mark_tty_exclusive(fd: int) -> None:
         pass
 
 
+def read_tty(fd: int, timeout: float) -> bytes:
+    """What a non-blocking tty holds, after waiting up to timeout for it; b"" when nothing came.
+
+    select comes first because with VMIN = VTIME = 0 (pyserial's setting) an empty tty reads b"":
+    after a readable select that means a hang-up, raised as EIO."""
+    if not select.select([fd], [], [], timeout if timeout > 0.0 else 0.0)[0]:
+        return b""
+    try:
+        data = os.read(fd, 65536)
+    except BlockingIOError:
+        return b""
+    if not data:
+        raise OSError(errno.EIO, "end of file")
+    return data
+
+
 def release_exclusive(fd: int) -> None:
     """Undo TIOCEXCL before closing: it outlives the close, and would lock out the next controller."""
     import fcntl
@@ -471,16 +487,9 @@ class HilSerialDAQ(LinkDAQ):
                 self._ser.timeout = max(timeout, 0.0)
                 data = self._ser.read(max(1, self._ser.in_waiting))
             else:
-                # Always ask select first: with VMIN = VTIME = 0 an empty tty reads b"", which
-                # after a readable select means a hang-up and otherwise means nothing yet.
-                if not select.select([fd], [], [], timeout if timeout > 0.0 else 0.0)[0]:
-                    return
-                try:
-                    data = os.read(fd, 65536)
-                except BlockingIOError:
-                    return
+                data = read_tty(fd, timeout)
                 if not data:
-                    raise OSError(errno.EIO, "end of file")
+                    return
         except (OSError, self._serial.SerialException) as exc:
             self.stats["link_errors"] += 1
             raise DaqLinkError(f"{self.link_name}: the emulator closed the link ({exc})") from exc

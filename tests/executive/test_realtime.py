@@ -14,7 +14,6 @@ import pytest
 from firmware_py.executive import realtime_setup
 from firmware_py.period import LOG_COLUMNS
 from tools import cli
-from tools.rigfile import load_rig
 from tools.run import Session
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from hil import emulator, links
-from hil.faults import Faults, parse_fault_spec
+from hil.faults import Faults
 from hil.maglev import MaglevRig
 
 REPO = Path(__file__).resolve().parents[2]
@@ -109,6 +109,45 @@ class Served:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
+
+
+class RunProcess:
+    """`maglev run --daq URL --duration 20 --out OUT --no-figures` as a subprocess, killed by a guard
+    after 60 s (a hung run fails its test instead of hanging the suite)."""
+
+    def __init__(self, url, out):
+        self.proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "run", "--daq", url, "--duration", "20",
+                                      "--out", str(out), "--no-figures"], cwd=REPO, stderr=subprocess.PIPE,
+                                     text=True)
+        self.seen = []
+        self._guard = threading.Timer(60.0, self.proc.kill)
+        self._guard.start()
+
+    def logged_at_least(self, seconds):
+        """Read its progress lines ("t <seconds logged> s ...") until one reaches `seconds`."""
+        for line in self.proc.stderr:
+            self.seen.append(line)
+            if line.startswith("t ") and float(line.split()[1]) >= seconds:
+                return
+        raise AssertionError("maglev run ended early: " + "".join(self.seen))
+
+    def finish(self):
+        """Wait for it; returns (exit status, all of its stderr)."""
+        try:
+            rc = self.proc.wait(30)
+        finally:
+            self._guard.cancel()
+            if self.proc.poll() is None:
+                self.proc.kill()
+        err = "".join(self.seen) + self.proc.stderr.read()
+        self.proc.stderr.close()
+        return rc, err
+
+
+@pytest.fixture
+def maglev_run():
+    """A factory of RunProcess (see there)."""
+    return RunProcess
 
 
 @pytest.fixture

@@ -5,7 +5,6 @@ import json
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -78,27 +77,13 @@ def test_emulator_killed_driver_raises_within_three_periods_naming_the_link(serv
     assert daq.closed and daq.stats["io_errors"] >= 2 and daq.stats["safe_state_writes"] == 0
 
 
-def test_maglev_run_emulator_killed_exits_nonzero_naming_the_link_keeps_its_log(serve, tmp_path):
+def test_maglev_run_emulator_killed_exits_nonzero_naming_the_link_keeps_its_log(serve, tmp_path, maglev_run):
     emu = serve("--link", "serial")
     out = tmp_path / "run"
-    run = subprocess.Popen([sys.executable, "-m", "tools.cli", "run", "--daq", emu.url, "--duration", "20",
-                            "--out", str(out), "--no-figures"], cwd=REPO, stderr=subprocess.PIPE, text=True)
-    guard = threading.Timer(60.0, run.kill)  # a hung run fails this test instead of hanging the suite
-    guard.start()
-    try:
-        seen = []
-        for line in run.stderr:              # progress lines: "t <seconds logged> s ..."
-            seen.append(line)
-            if line.startswith("t ") and float(line.split()[1]) >= 1.0:
-                break
-        emu.proc.kill()
-        rc = run.wait(30)
-    finally:
-        guard.cancel()
-        if run.poll() is None:
-            run.kill()
-    err = "".join(seen) + run.stderr.read()
-    run.stderr.close()
+    run = maglev_run(emu.url, out)
+    run.logged_at_least(1.0)
+    emu.proc.kill()
+    rc, err = run.finish()
     assert rc not in (0, None)
     assert emu.url in err, err
     assert (out / "proposed.csv").stat().st_size > 1000

@@ -7,7 +7,7 @@ import random
 
 import pytest
 
-from hil import emulator, links, wire
+from hil import links, wire
 from hil.can_codec import CanEncoder
 from hil.emulator import Emulator
 from hil.faults import Faults, parse_fault_spec

@@ -7,7 +7,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 import tty
 from pathlib import Path
@@ -126,15 +125,6 @@ def test_experiment_refuses_a_realtime_emulator_up_front(serve, tmp_path):
     assert not (tmp_path / "metrics.json").exists()
 
 
-def _progress_until(run, seconds):
-    seen = []
-    for line in run.stderr:
-        seen.append(line)
-        if line.startswith("t ") and float(line.split()[1]) >= seconds:
-            return seen
-    raise AssertionError("maglev run ended early: " + "".join(seen))
-
-
 @pytest.mark.parametrize("link", LINKS)
 def test_maglev_run_against_a_realtime_emulator_completes_and_counts_lateness(serve, tmp_path, link):
     emu = serve("--link", link, "--mode", "realtime")
@@ -148,25 +138,15 @@ def test_maglev_run_against_a_realtime_emulator_completes_and_counts_lateness(se
     assert m["events"] == [] and m["controllers"]["proposed"]["rms_error_m"]["stage1"] < 1e-4
 
 
-def test_maglev_run_stopped_past_the_watchdog_exits_1_and_records_the_trip(serve, tmp_path):
+def test_maglev_run_stopped_past_the_watchdog_exits_1_and_records_the_trip(serve, tmp_path, maglev_run):
     emu = serve("--link", "serial", "--mode", "realtime", "--watchdog-periods", "100")
     out = tmp_path / "run"
-    run = subprocess.Popen([sys.executable, "-m", "tools.cli", "run", "--daq", emu.url, "--duration", "20",
-                            "--out", str(out), "--no-figures"], cwd=REPO, stderr=subprocess.PIPE, text=True)
-    guard = threading.Timer(60.0, run.kill)
-    guard.start()
-    try:
-        seen = _progress_until(run, 1.0)
-        run.send_signal(signal.SIGSTOP)                   # alive, port open, silent
-        emu.wait_event(lambda e: e["event"] == "coil_off" and e["reason"] == "watchdog")
-        run.send_signal(signal.SIGCONT)
-        rc = run.wait(30)
-    finally:
-        guard.cancel()
-        if run.poll() is None:
-            run.kill()
-    err = "".join(seen) + run.stderr.read()
-    run.stderr.close()
+    run = maglev_run(emu.url, out)
+    run.logged_at_least(1.0)
+    run.proc.send_signal(signal.SIGSTOP)                  # alive, port open, silent
+    emu.wait_event(lambda e: e["event"] == "coil_off" and e["reason"] == "watchdog")
+    run.proc.send_signal(signal.SIGCONT)
+    rc, err = run.finish()
     assert rc == 1, err
     assert "watchdog" in err.strip().splitlines()[-1]
     m = json.loads((out / "metrics.json").read_text())
