@@ -13,6 +13,7 @@ import os
 import numpy as np
 
 from firmware_py.period import LOG_COLUMNS
+from tools.metrics import SLOPE_S, delta_slope
 
 FORMATS = ("png", "svg", "pdf")
 LABELS = {"proposed": "Proposed", "nftsmc1": "NFTSMC1 (47)", "nftsmc2": "NFTSMC2 (48)"}
@@ -181,9 +182,8 @@ def plot_experiment(out_dir, logs, metrics, case, fmt="png"):
             rate = np.abs(np.diff(truth)) / np.diff(t)
             tm = t[1:]
             a.semilogy(tm, np.maximum(rate, 1e-4), color="0.7", lw=0.4, label="|dDelta/dt| per period")
-            n = max(1, int(round(0.05 / dt)))
-            a.semilogy(tm, np.maximum(running_rms(rate, n), 1e-4), color="k", lw=1.0,
-                       label="|dDelta/dt|, 50 ms RMS")
+            a.semilogy(t, np.maximum(delta_slope(truth, dt), 1e-4), color="k", lw=1.0,
+                       label=f"|dDelta/dt|, slope over {SLOPE_S * 1e3:g} ms (what metrics.json counts)")
         dstar = prop[:, COL["Delta_star"]]
         a.semilogy(t, np.maximum(dstar, 1e-4), color=COLOURS["proposed"], lw=1.4, label="Proposed: Delta*(t) of (17)")
         # The per-period rate dips towards 0 at every sign change; a floor a decade under Delta* keeps

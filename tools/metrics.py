@@ -46,6 +46,15 @@ def windows(case, duration):
             else None}
 
 
+def delta_slope(delta, dt):
+    """|dDelta/dt| of a Delta_true series as its slope over the last SLOPE_S (NaN until then)."""
+    w = max(1, int(round(SLOPE_S / dt)))
+    out = np.full(len(delta), np.nan)
+    if len(delta) > w:
+        out[w:] = np.abs(delta[w:] - delta[:-w]) / (w * dt)
+    return out
+
+
 class MetricsAccumulator:
     """Feed log chunks (N, 10) in time order with add(); result() gives the metrics.json entry."""
 
@@ -127,17 +136,13 @@ class MetricsAccumulator:
                 self._theorem1(t, rows[:, 7], rows[:, 8])
 
     def _theorem1(self, t, delta, dstar):
-        w = self._slope_w
         full = np.concatenate((self._dtail, delta))
-        k0 = len(self._dtail)
-        self._dtail = full[-w:]
-        idx = np.arange(k0, len(full))
-        ok = (idx >= w) & (t >= self.td + SETTLE_S) & np.isfinite(delta)
+        slope = delta_slope(full, self.dt)[len(self._dtail):]
+        self._dtail = full[-self._slope_w:]
+        ok = (t >= self.td + SETTLE_S) & np.isfinite(slope)
         if not ok.any():
             return
-        i = idx[ok]
-        slope = np.abs(full[i] - full[i - w]) / (w * self.dt)
-        self.th1_bad += int(np.sum(dstar[ok] <= slope))
+        self.th1_bad += int(np.sum(dstar[ok] <= slope[ok]))
         self.th1_n += int(ok.sum())
 
     def result(self):

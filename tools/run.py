@@ -44,7 +44,7 @@ from firmware_py.executive import CATCHUP, SKIP, SLEEP, SPIN, Executive, TimingS
 from firmware_py.params import TABLE2, MaglevModel, make_maglev_controller
 from firmware_py.period import NCOL, ControlPeriod, LogRing, SafetyTrip, stuck_periods
 from firmware_py.reference import Reference
-from tools.cli import UsageError, daq_url, duration_s, run_started, seed
+from tools.cli import UsageError, daq_url, run_started, seed
 from tools.estimators import DEFAULT_ESTIMATORS, parse_estimator_option
 from tools.gains import load_gains
 from tools.logstream import LogStream
@@ -85,11 +85,24 @@ def add_arguments(p):
     add_loop_arguments(p, SLEEP)
     p.add_argument("--controller", default=control.PROPOSED, choices=control.LAWS, help="default proposed")
     p.add_argument("--case", type=int, choices=(1, 2), default=1, help="reference (43) or (45); sim:// also its disturbance")
-    p.add_argument("--duration", type=duration_s, help="seconds to run (default: until Ctrl-C)")
+    p.add_argument("--duration", type=run_seconds, help="seconds to run, any length: the log streams (default: until Ctrl-C)")
     p.add_argument("--gains", help="TOML file with [proposed] / [nftsmc1] / [nftsmc2] tables overriding Table 2")
     p.add_argument("--format", choices=("png", "svg", "pdf"), default="png", help="figure format (default png)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--force", action="store_true", help="replace the outputs an earlier run left in --out")
+
+
+def run_seconds(text):
+    """--duration of a run: any positive finite number of seconds (memory does not depend on it)."""
+    import argparse
+
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0.0):
+        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text!r}")
+    return v
 
 
 def estimator_arg(text, law):
@@ -242,6 +255,12 @@ class Session:
                  events=self.events(), estimator=self.estimator)
         if self.log_stats is not None:
             d.update(log_rows_written=self.log_stats["rows_written"], log_rows_lost=self.log_stats["rows_lost"])
+        # The I/O time's histogram itself (non-empty bins), where a link's lateness shows its shape.
+        io = self.exe.stats.io
+        edges, counts = io.edges_counts()
+        d["io_histogram_us"] = {"bin_us": io.width * 1e6, "over_us": (io.lo + io.nbins * io.width) * 1e6,
+                                "over": io.counts[io.nbins + 1],
+                                "bins": [[round(e * 1e6, 3), c] for e, c in zip(edges, counts) if c]}
         return d
 
 
@@ -306,6 +325,9 @@ def write_run_outputs(out, session, case, figures=True, gains=None, fmt="png"):
                                           provenance=experiment.provenance(session.rig, {law: law_gains}, session.seed,
                                                                            {law: session.estimator}),
                                           log={"rows": rows, "rows_lost": session.log_stats["rows_lost"]})
+    if session.error is not None or session.interrupted:
+        metrics["aborted"] = {"controller": law, "at_s": session.last_t,
+                              "reason": str(session.error) if session.error is not None else "interrupted (Ctrl-C)"}
     if figures:
         from tools.figures import plot_experiment
         log = read_csv_decimated(csv, FIGURE_ROWS)

@@ -78,8 +78,10 @@ case("jitter-out-stale", *JIT, *SIM, "--out", "{stale}")
 
 for cmd, base, extra in (("experiment", ["experiment", "--no-figures"], []), ("run", ["run", "--no-rt"], SIM),
                          ("jitter", ["jitter", "--no-rt"], SIM), ("robot", ["robot", "--no-figures"], [])):
+    # run streams its log, so any finite length is a run (tests/outputs check its memory); not 0 or inf
     for what, v in ([("huge", "1e9"), ("zero", "0"), ("negative", "-1"), ("nan", "nan"), ("inf", "inf")]
-                    if cmd == "experiment" else [("huge", "1e9"), ("zero", "0")]):
+                    if cmd == "experiment" else [("zero", "0"), ("inf", "inf")] if cmd == "run"
+                    else [("huge", "1e9"), ("zero", "0")]):
         case(f"{cmd}-duration-{what}", *base, *extra, "--duration", v, "--out", "{out}")
 # Under the 1e6 s bound, but a preallocated log of 8e8 rows does not fit
 case("experiment-duration-log-too-big", "experiment", "--no-figures", "--duration", "8e5", "--out", "{out}")

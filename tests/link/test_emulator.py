@@ -326,3 +326,19 @@ def test_freeze_fault_holds_the_codes_and_flags_it():
 def test_bad_fault_specs_are_refused(spec):
     with pytest.raises(ValueError, match="--fault"):
         parse_fault_spec(spec)
+
+
+def test_an_event_log_that_cannot_be_written_never_stops_the_rig():
+    class FullDisk:
+        def write(self, text):
+            raise OSError(28, "No space left on device")
+
+        def flush(self):
+            pass
+
+    emu, port = make(log=FullDisk())
+    exchange(emu, port, Control(0, wire.OP_RESET, 3))          # logs "reset": lost, counted
+    for k in range(1, 20):
+        out = exchange(emu, port, Command(k, 0, 2000, 0))
+        assert [m for m in out if isinstance(m, Sample)]          # still serving
+    assert emu.counts["events_lost"] >= 1 and emu.k == 19
