@@ -12,10 +12,12 @@ ones of drivers.base):
                     read returns the newest sample it has, counted in ``late_samples`` (and in
                     ``held_uses`` when that sample had already been returned).
     silence=S       realtime: the silence budget. A read raises DaqTimeoutError, naming the budget and
-                    the silence it measured, once no sample has arrived for longer than S. Default
-                    0.02 s: in 20 ms a ball let go from rest falls g t^2/2 = 2 mm, a sixth of the way
-                    from the operating point (15 mm) to the stand (26 mm); the emulator's own watchdog
-                    (100 ms) stays the last resort.
+                    the silence it measured, once the link has left a conversion unanswered for longer
+                    than S. Default 0.05 s, from the rig's physics: the loop holds its last command
+                    through a silence, and the levitated ball is unstable with a time constant of
+                    sqrt(h/2g) = 28 ms at 15 mm; over 50 ms a typical state error (20 um, 1 mm/s) and
+                    the change of the disturbance grow to about 0.3 mm, which the loop recovers, while
+                    at 100 ms they are millimetres (and the emulator's watchdog cuts the coil there).
     open_timeout=S  deadline for the emulator's first answer when opening (default 2)
     truth=0|1       ask for the truth message after each sample (default 1; truth() then returns None)
     reset=0|1       reset the emulated rig when opening (default 1): every open starts at t = 0
@@ -26,7 +28,8 @@ Lockstep (the emulator's default mode): write_ao on the coil channel sends the c
 the next period's sample; read_ai returns the held sample (an AI channel or range not yet in the
 sample is requested from the emulator once, then sent with every sample). Realtime: read_ai is a
 software-triggered conversion, as on the PCI-1711: it sends CONVERT with a fresh tag and waits (up to
-``timeout``) for the sample stamped with it; write_ao sends the command and returns. The link carries
+``timeout``) for the sample stamped with it, or takes the answer to the conversion prefetch() started
+ahead of the period; write_ao sends the command and returns. The link carries
 no digital lines: DO is kept here and DI reads it back (a loopback, as on sim://).
 
 One client per link: the port is locked (flock) and marked exclusive (TIOCEXCL) when opened, and the
@@ -77,7 +80,7 @@ LINK_OPTIONS = {"timeout": _positive, "open_timeout": _positive, "silence": _pos
 
 LOCKSTEP_TIMEOUT = 0.1     # s, default deadline against a lockstep emulator
 REALTIME_WAIT = 0.0005     # s, default wait of one realtime conversion
-SILENCE_BUDGET = 0.02      # s, default realtime silence budget (see the module docstring)
+SILENCE_BUDGET = 0.05      # s, default realtime silence budget (see the module docstring)
 _LINK_STATS = ("timeouts", "late_samples", "held_uses", "stale_samples", "frames_tx", "link_errors",
                "watchdog_flags")
 
@@ -168,6 +171,7 @@ class LinkDAQ(DAQ):
         self._period = -1          # its period (lockstep) or conversion tag (realtime)
         self._returned = -1        # realtime: the period last returned by a read
         self._tag = 0              # realtime: the last conversion tag sent
+        self._prefetched = False   # realtime: that conversion was started by prefetch(), not yet read
         self._asked_at = None      # realtime: when the oldest conversion still unanswered was sent
         self._truth_msg = None
         self._opening = False      # during the handshake (see _start)
@@ -301,6 +305,17 @@ class LinkDAQ(DAQ):
             raise DaqFaultError(self._fault)
         return held[1]
 
+    def prefetch(self, channel: int) -> None:
+        """Realtime: start the next read's conversion now, so that its answer is there when the read
+        comes (the executive calls this a fixed lead before each period). Elsewhere: nothing."""
+        if not self.realtime or self._prefetched or self._fault is not None:
+            return
+        self._tag = (self._tag + 1) & 0xFFFFFFFF
+        self._send_control(wire.OP_CONVERT, self._tag)
+        if self._asked_at is None:
+            self._asked_at = time.monotonic()
+        self._prefetched = True
+
     def _fresh(self) -> bool:
         if self._period != self._tag:
             return False
@@ -310,14 +325,15 @@ class LinkDAQ(DAQ):
     def _convert(self) -> None:
         """One software-triggered conversion: ask, wait up to `timeout`, else count it late and go on
         with the newest sample held; past the silence budget, fail naming it."""
-        tag = (self._tag + 1) & 0xFFFFFFFF
-        self._tag = tag
-        self._send_control(wire.OP_CONVERT, tag)
         clock = time.monotonic
-        asked = clock()
-        if self._asked_at is None:
-            self._asked_at = asked
-        deadline = asked + self.timeout
+        if self._prefetched:
+            self._prefetched = False   # asked already: wait for that one's answer
+        else:
+            self._tag = (self._tag + 1) & 0xFFFFFFFF
+            self._send_control(wire.OP_CONVERT, self._tag)
+            if self._asked_at is None:
+                self._asked_at = clock()
+        deadline = clock() + self.timeout
         while True:
             self._poll(deadline - clock())
             if self._fresh():

@@ -233,9 +233,11 @@ class Executive:
     """
 
     def __init__(self, body, period, clock=None, sleep=None, wait=SLEEP, overrun=SKIP, margin=200e-6,
-                 stats=None, slack=None, slack_guard=100e-6, disable_gc=True):
+                 stats=None, slack=None, slack_guard=100e-6, disable_gc=True, prefetch_lead=0.0):
         if not (period > 0.0):
             raise ValueError("Executive period must be > 0 s, got %r" % (period,))
+        if not (0.0 <= prefetch_lead < period):
+            raise ValueError("Executive prefetch lead must be in [0, period) s, got %r" % (prefetch_lead,))
         if wait not in (SLEEP, SPIN):
             raise ValueError("Executive wait must be 'sleep' or 'spin', got %r" % (wait,))
         if overrun not in (SKIP, CATCHUP):
@@ -252,6 +254,10 @@ class Executive:
         self.stats = stats if stats is not None else TimingStats(period)
         self.slack = slack
         self.slack_guard = slack_guard
+        # A body with prefetch(t) (ControlPeriod over a realtime link) starts its sensor conversion
+        # this long before each deadline, so the answer's round trip overlaps the wait, not the period.
+        self.prefetch_lead = prefetch_lead
+        self.prefetch = getattr(body, "prefetch", None) if prefetch_lead > 0.0 else None
         self.disable_gc = disable_gc
         self.io = None
         if hasattr(body, "read") and hasattr(body, "write"):
@@ -326,9 +332,17 @@ class Executive:
         slack = self.slack
         guard = self.slack_guard
         k = self.k
+        pre = self.prefetch
+        lead = self.prefetch_lead
         while k < end_k and not self._stop:
             deadline = t0 + k * P
             now = clock()
+            if pre is not None:
+                while now < deadline - lead:
+                    sleep(deadline - lead - now)
+                    now = clock()
+                pre(k * P)
+                now = clock()
             if spin:
                 rem = deadline - margin - now
                 if rem > 0.0:

@@ -111,6 +111,7 @@ class ControlPeriod:
         self.daq = daq
         self.read = daq.read_ai
         self.write = daq.write_ao
+        self._prefetch = getattr(daq, "prefetch", None) or _no_prefetch
         self.truth_of = daq.truth if truth else None
         self.metres = calibration.metres
         self.ctrl = controller
@@ -128,6 +129,11 @@ class ControlPeriod:
         self._same = 0
         self._ulo = 0.0
         self._uhi = 0.0
+
+    def prefetch(self, t):
+        """Start the sensor's conversion ahead of the period at ``t`` (a DAQ that has one: a realtime
+        link); the period's read then takes its answer."""
+        self._prefetch(self.ai)
 
     def step(self, t):
         """Run one period at time ``t`` (s); returns the voltage written."""
@@ -183,6 +189,10 @@ class ControlPeriod:
             d[o + 9] = c.s
             log.commit()
         return u
+
+
+def _no_prefetch(channel):
+    pass
 
 
 class SafetyTrip(RuntimeError):

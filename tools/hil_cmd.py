@@ -80,7 +80,14 @@ def _make_rig_factory(args):
                          "12-bit codes (PCI-1711)")
 
     # Realtime integrates on a finer step: a conversion then sees the plant at most plant_dt old.
+    # The RK4 step stays what the rig file asks of a period (dt / substeps) or finer.
     dt = args.plant_dt if args.mode == "realtime" else args.dt
+    if args.mode == "realtime":
+        import dataclasses
+        from hil.maglev import PlantParams
+
+        base = plant if plant is not None else PlantParams()
+        plant = dataclasses.replace(base, substeps=max(1, round(base.substeps * dt / args.dt)))
 
     def make_rig(case: int):
         return MaglevRig(plant=plant, sensor=sensor, case=case, seed=args.seed, dt=dt,

@@ -93,14 +93,15 @@ def machine_load(before, after, own_cpu_s, wall_s):
 
 
 def measure(url, rate=1000.0, duration=10.0, wait=SPIN, overrun="skip", margin=200e-6, rig=None, seed=0,
-            rt=True, priority=80, cpu=-1, estimator=None):
+            rt=True, priority=80, cpu=-1, estimator=None, prefetch=500e-6):
     """Run the proposed controller's loop in real time (url None: an empty loop, the baseline);
     returns (jitter dict, session)."""
     if url is None:
         s = _Baseline(rate, duration, wait, overrun, margin)
     else:
         s = Session(url, law=control.PROPOSED, case=1, rate=rate, wait=wait, overrun=overrun, margin=margin,
-                    rig=rig, seed=seed, duration=duration, estimator=estimator)
+                    rig=rig, seed=seed, duration=duration, estimator=estimator,
+                    prefetch=prefetch)
     before = _proc_stat()
     s.run(rt=rt, priority=priority, cpu=cpu)
     t = s.timing()
@@ -332,7 +333,8 @@ def main(args):
           flush=True)
     result, s = measure(None if args.baseline else args.daq, rate=args.rate, duration=duration, wait=args.wait, overrun=args.overrun,
                         margin=args.spin_margin_us * 1e-6, rig=rig, seed=args.seed, rt=not args.no_rt,
-                        priority=args.priority, cpu=args.cpu, estimator=estimator_arg(args.estimator, control.PROPOSED))
+                        priority=args.priority, cpu=args.cpu, estimator=estimator_arg(args.estimator, control.PROPOSED),
+                        prefetch=args.prefetch_us * 1e-6)
     atomic_write_text(out / "jitter.json", json.dumps(result, indent=2) + "\n")
     plot_histograms(out / "jitter_hist.png", s,
                     f"{args.daq} at {args.rate:g} Hz, {args.wait}, {result['samples']} periods, "

@@ -68,6 +68,9 @@ def add_loop_arguments(p, wait_default, daq_group=None):
                         f"deadline - margin, then busy-wait (about margin/period of a core). Default {wait_default}")
     p.add_argument("--spin-margin-us", type=float, default=200.0, metavar="US",
                    help="spin: how long before the deadline the sleep ends (default 200)")
+    p.add_argument("--prefetch-us", type=float, default=500.0, metavar="US",
+                   help="against a realtime emulator: start each period's sensor conversion this long before "
+                        "its deadline, so the link's round trip overlaps the wait (default 500; 0: at the deadline)")
     p.add_argument("--overrun", choices=(SKIP, CATCHUP), default=SKIP,
                    help="skip (default): drop slots already a period late, keep the grid; catchup: run them back to back")
     p.add_argument("--rig", help="rig TOML file or bundled rig name (tools/rigs/)")
@@ -113,6 +116,9 @@ def estimator_arg(text, law):
 def check_loop_args(args):
     if not (math.isfinite(args.rate) and 0.0 < args.rate <= 100e3):
         raise UsageError(f"--rate {args.rate}: must be a rate in Hz, 0 < rate <= 100000")
+    lead = args.prefetch_us * 1e-6
+    if not (math.isfinite(lead) and 0.0 <= lead < 1.0 / args.rate):
+        raise UsageError(f"--prefetch-us {args.prefetch_us}: must be >= 0 and below the period ({1e6 / args.rate:g} us)")
     margin = args.spin_margin_us * 1e-6
     if not (math.isfinite(margin) and 0.0 <= margin < 1.0 / args.rate):
         raise UsageError(f"--spin-margin-us {args.spin_margin_us}: must be >= 0 and below the period "
@@ -126,7 +132,7 @@ class Session:
 
     def __init__(self, daq_url, law=control.PROPOSED, case=1, rate=1000.0, wait=SLEEP, overrun=SKIP,
                  margin=200e-6, rig=None, seed=0, duration=None, gains=None, log_path=None, progress=None,
-                 estimator=None):
+                 estimator=None, prefetch=500e-6):
         """``log_path``: stream the log there (tools.logstream); None keeps only a short ring (jitter)."""
         self.url = daq_url
         self.seed = seed
@@ -161,8 +167,12 @@ class Session:
                                         h_window=(self.rig.safety.h_min_m, self.rig.safety.h_max_m),
                                         stuck_periods=stuck_periods(self.dt))
             slack = self._slack if (self.stream is not None or progress is not None) else None
+            # Only a realtime link gains from starting the conversion early: on sim:// and a card it is
+            # instantaneous, and the read stays at the deadline.
+            self.prefetch = prefetch if getattr(self.daq, "realtime", False) else 0.0
             self.exe = Executive(self.period, self.dt, wait=wait, overrun=overrun, margin=margin,
-                                 stats=TimingStats(self.dt), slack=slack, slack_guard=300e-6)
+                                 stats=TimingStats(self.dt), slack=slack, slack_guard=300e-6,
+                                 prefetch_lead=self.prefetch)
         except BaseException:
             if self.stream is not None:
                 self.stream.close()
@@ -252,7 +262,7 @@ class Session:
         d.update(rate_hz=1.0 / self.dt, wait=self.exe.wait, overrun=self.exe.overrun,
                  spin_margin_us=self.exe.margin * 1e6, daq=self.url, controller=self.law,
                  rt_setup=self.rt_setup, interrupted=self.interrupted, link=self.link_counts(),
-                 events=self.events(), estimator=self.estimator)
+                 events=self.events(), estimator=self.estimator, prefetch_us=self.prefetch * 1e6)
         if self.log_stats is not None:
             d.update(log_rows_written=self.log_stats["rows_written"], log_rows_lost=self.log_stats["rows_lost"])
         # The I/O time's histogram itself (non-empty bins), where a link's lateness shows its shape.
@@ -347,7 +357,7 @@ def main(args):
     s = Session(args.daq, law=args.controller, case=args.case, rate=args.rate, wait=args.wait,
                 overrun=args.overrun, margin=args.spin_margin_us * 1e-6, rig=rig, seed=args.seed,
                 duration=args.duration, gains=gains[args.controller], log_path=out / f"{args.controller}.csv",
-                progress=Progress(), estimator=estimator)
+                progress=Progress(), estimator=estimator, prefetch=args.prefetch_us * 1e-6)
     run_started()
     until = f"for {args.duration:g} s" if args.duration else "until Ctrl-C"
     print(f"maglev run: {args.controller} on {args.daq} at {args.rate:g} Hz ({args.wait}, {args.overrun}) {until}",

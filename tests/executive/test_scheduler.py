@@ -159,3 +159,42 @@ def test_a_stall_past_the_end_counts_only_the_slots_that_were_left():
     # Slot 17 ends 6.5 periods late: slots 18 and 19 are the only ones left to drop.
     assert st.periods == 18 and st.skipped == 2 and st.periods + st.skipped == n
     assert st.misses == 3 and exe.k == n
+
+
+@pytest.mark.parametrize("wait", ["sleep", "spin"])
+def test_prefetch_runs_its_lead_before_each_deadline_and_leaves_the_step_on_the_grid(wait):
+    fake = FakeClock()
+    P, n, lead = 1e-3, 500, 400e-6
+
+    class Body(ScriptedBody):
+        def __init__(self):
+            super().__init__(fake, array("d", [20e-6]) * n, n)
+            self.pre = array("d", [0.0]) * n
+            self.pre_calls = 0
+
+        def prefetch(self, t):
+            self.pre[self.pre_calls] = fake.now
+            self.pre_calls += 1
+
+    body = Body()
+    exe = Executive(body, P, clock=fake.clock, sleep=fake.sleep, wait=wait, disable_gc=False, prefetch_lead=lead)
+    exe.run(n)
+    assert body.pre_calls == body.calls == n
+    deadlines = exe.t0 + P * np.arange(n)
+    lead_seen = deadlines - np.frombuffer(body.pre, dtype=np.float64)
+    assert np.all((lead_seen > lead - 5e-6) & (lead_seen <= lead))       # each one its lead ahead
+    starts = np.frombuffer(body.starts, dtype=np.float64)
+    assert np.all(starts >= deadlines) and np.max(starts - deadlines) < 5e-6   # the step still at its deadline
+    assert exe.stats.misses == 0
+
+
+def test_without_a_lead_prefetch_is_never_called():
+    fake = FakeClock()
+
+    class Body(ScriptedBody):
+        def prefetch(self, t):
+            raise AssertionError("prefetch without a lead")
+
+    body = Body(fake, array("d", [20e-6]) * 10, 10)
+    Executive(body, 1e-3, clock=fake.clock, sleep=fake.sleep, disable_gc=False).run(10)
+    assert body.calls == 10

@@ -61,13 +61,13 @@ def test_a_silent_link_is_counted_then_trips_past_its_budget_naming_it(served):
         daq.read_ai(0)
         daq.write_ao(0, 1.0)
         emu.faults.drop, emu.faults.active = 1.0, True       # the emulator's answers stop arriving
-        with pytest.raises(drivers.DaqTimeoutError, match=r"silence budget of 20 ms") as exc:
+        with pytest.raises(drivers.DaqTimeoutError, match=r"silence budget of 50 ms") as exc:
             for _ in range(1000):
                 daq.read_ai(0)
         late = daq.stats["late_samples"]
         assert late >= 2 and daq.stats["held_uses"] == late   # every held value was counted
         silent_ms = float(str(exc.value).split("no sample for ")[1].split(" ms")[0])
-        assert silent_ms >= 20
+        assert silent_ms >= 50
 
 
 def test_a_late_answer_keeps_the_grid_and_is_used_when_it_comes(served):
@@ -89,7 +89,7 @@ def test_a_late_answer_keeps_the_grid_and_is_used_when_it_comes(served):
 def test_timeout_past_the_silence_budget_is_refused(served):
     emu = served("serial", mode="realtime")
     with pytest.raises(drivers.DaqValueError, match="exceeds the silence budget"):
-        drivers.open_daq(emu.url + "?timeout=0.05")
+        drivers.open_daq(emu.url + "?timeout=0.08")
 
 
 @pytest.mark.parametrize("kind", LINKS)
