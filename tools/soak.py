@@ -40,6 +40,7 @@ def add_arguments(p) -> None:
     p.add_argument("--controller", default="proposed", choices=("proposed", "nftsmc1", "nftsmc2"))
     p.add_argument("--hogs", type=int, default=0, help="busy-loop processes running throughout (default 0)")
     p.add_argument("--no-sim", action="store_true", help="skip the interleaved sim:// runs")
+    p.add_argument("--prefetch-us", type=float, default=500.0, help="maglev run's --prefetch-us (default 500)")
     p.add_argument("--no-reader", action="store_true", help="measure an emulator nobody reads instead")
     p.add_argument("--idle", type=float, default=10.0, help="--no-reader: seconds without a reader (default 10)")
     p.add_argument("--watchdog-periods", type=int, default=100, help="the emulator's watchdog (default 100 ms)")
@@ -84,9 +85,9 @@ def _stop(proc):
             proc.wait()
 
 
-def _one_run(url, duration, controller, out):
+def _one_run(url, duration, controller, out, prefetch_us=500.0):
     r = subprocess.run(_cli("run", "--daq", url, "--duration", f"{duration:g}", "--controller", controller,
-                            "--out", str(out), "--no-figures", "--force"),
+                            "--out", str(out), "--no-figures", "--force", "--prefetch-us", f"{prefetch_us:g}"),
                        capture_output=True, text=True, timeout=duration + 120)
     res = {"daq": url, "rc": r.returncode, "stderr_last": (r.stderr.strip().splitlines() or [""])[-1]}
     try:
@@ -108,7 +109,8 @@ def _ratio(x, ref):
     return None if x is None or not ref else x / ref
 
 
-def soak(links, runs, duration, controller, out, hogs=0, sim=True, watchdog_periods=100, progress=print):
+def soak(links, runs, duration, controller, out, hogs=0, sim=True, watchdog_periods=100, progress=print,
+         prefetch_us=500.0):
     out.mkdir(parents=True, exist_ok=True)
     hog = _Hogs(hogs)
     try:
@@ -126,11 +128,11 @@ def soak(links, runs, duration, controller, out, hogs=0, sim=True, watchdog_peri
             for link in results:
                 d = out / f"{link}-{i:02d}"
                 if link == "sim":
-                    res = _one_run("sim://maglev", duration, controller, d)
+                    res = _one_run("sim://maglev", duration, controller, d, prefetch_us)
                 else:
                     proc, url, log = _serve(link, watchdog_periods, out / f"{link}-{i:02d}.emulator.jsonl")
                     try:
-                        res = _one_run(url, duration, controller, d)
+                        res = _one_run(url, duration, controller, d, prefetch_us)
                     finally:
                         _stop(proc)
                         log.close()
@@ -158,7 +160,8 @@ def soak(links, runs, duration, controller, out, hogs=0, sim=True, watchdog_peri
         if link != "sim" and sim_median is not None and s["deadline_misses_median"] is not None:
             s["misses_median_over_sim_median"] = _ratio(s["deadline_misses_median"], max(sim_median, 1))
         summary[link] = s
-    return {"duration_s": duration, "controller": controller, "hogs": hogs, "lockstep_rms_m": lock_rms,
+    return {"duration_s": duration, "controller": controller, "hogs": hogs, "prefetch_us": prefetch_us,
+            "lockstep_rms_m": lock_rms,
             "summary": summary, "runs": results}
 
 
@@ -215,7 +218,7 @@ def main(args) -> int:
     print(f"maglev hil soak: {args.runs} x {args.duration:g} s per link ({', '.join(links)}"
           f"{', sim' if not args.no_sim else ''}), {args.hogs} CPU hog(s)", flush=True)
     res = soak(links, args.runs, args.duration, args.controller, out, args.hogs, not args.no_sim,
-               args.watchdog_periods, progress=lambda s: print(s, flush=True))
+               args.watchdog_periods, progress=lambda s: print(s, flush=True), prefetch_us=args.prefetch_us)
     (out / "soak.json").write_text(json.dumps(res, indent=2) + "\n")
     for link, s in res["summary"].items():
         r1 = [x for x in s["stage1_rms_over_lockstep"] if x is not None]
