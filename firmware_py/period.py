@@ -38,7 +38,7 @@ COUNTER_SLOTS = 3
 
 class LogRing:
     """Rows of NCOL doubles in one preallocated array. ``capacity`` rows are kept; older rows are
-    overwritten unless ``drain`` has taken them (the executive drains outside its timed section).
+    overwritten when the ring wraps (a shared ring: unless its consumer took them first).
 
     ``buffer`` (capacity*NCOL doubles, e.g. a memoryview cast to 'd' of shared memory) and ``counter``
     (COUNTER_SLOTS int64) make the ring readable by another process: ``commit()`` publishes the rows
@@ -56,7 +56,6 @@ class LogRing:
         self.data = buffer
         self.counter = counter
         self.written = 0     # rows ever written
-        self.drained = 0     # rows ever handed to drain()
 
     def row_offset(self):
         """Offset of the next row to fill; advances the ring."""
@@ -73,26 +72,11 @@ class LogRing:
 
     @property
     def lost(self):
-        """Rows overwritten before they were drained (by the consumer, for a shared ring)."""
+        """Rows overwritten before they were taken: a shared ring's consumer counts them; a ring of its
+        own keeps its last ``capacity`` rows (the experiment reads it whole at the end)."""
         if self.counter is not None:
             return self.counter[LOST]
-        return max(0, self.written - self.drained - self.capacity)
-
-    def drain(self, sink):
-        """Pass every row not yet drained to ``sink(row_as_memoryview_slice)``, oldest first (in the
-        producer's process; a shared ring is drained by its consumer instead)."""
-        start = max(self.drained, self.written - self.capacity)
-        mv = memoryview(self.data)
-        for k in range(start, self.written):
-            off = (k % self.capacity) * NCOL
-            sink(mv[off:off + NCOL])
-        self.drained = self.written
-
-    def rows(self):
-        """All retained rows as a list of lists (host side, after a run)."""
-        out = []
-        self.drain(lambda r: out.append(list(r)))
-        return out
+        return max(0, self.written - self.capacity)
 
 
 class ControlPeriod:
