@@ -183,11 +183,16 @@ def cobs_encode(data: bytes) -> bytes:
         code = _CODE
         return b"".join([code[len(b) + 1] + b for b in data.split(b"\x00")])
     out = bytearray()
-    for block in data.split(b"\x00"):
+    blocks = data.split(b"\x00")
+    last = len(blocks) - 1
+    for i, block in enumerate(blocks):
         while len(block) >= 254:
             out.append(255)
             out += block[:254]
             block = block[254:]
+            # canonical COBS: a 255 block that ends the data implies no zero, so nothing follows it
+            if not block and i == last:
+                return bytes(out)
         out.append(len(block) + 1)
         out += block
     return bytes(out)

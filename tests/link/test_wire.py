@@ -52,6 +52,12 @@ def test_cobs_known_vectors():
     assert wire.cobs_encode(b"\x00") == b"\x01\x01"
     assert wire.cobs_encode(b"\x11\x22\x00\x33") == b"\x03\x11\x22\x02\x33"
     assert wire.cobs_encode(b"\x11\x00\x00\x00") == b"\x02\x11\x01\x01\x01"
+    # A 254-byte zero-free run that ends the data takes no trailing 0x01 (canonical form);
+    # one followed by a zero does.
+    run = bytes(range(1, 255))
+    assert wire.cobs_encode(run) == b"\xff" + run
+    assert wire.cobs_encode(run + b"\x00") == b"\xff" + run + b"\x01\x01"
+    assert wire.cobs_encode(b"\x00" + run) == b"\x01\xff" + run
 
 
 @given(st.lists(to_controller, max_size=20))
