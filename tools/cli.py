@@ -37,6 +37,8 @@ SUBCOMMANDS = {
     "bench": ("tools.bench", "benchmark the controller step, the experiment and the links; write JSON"),
     "estimators": ("tools.estimators", "choose each controller's velocity estimator by one procedure (maglev estimators scan)"),
     "plot": ("tools.plot", "redraw a finished experiment's figures from its CSV logs and metrics.json"),
+    "pil": ("tools.pil", "processor-in-the-loop: the firmware on MicroPython (stand-in or a board) against the emulator"),
+    "firmware": ("tools.firmware_cmd", "build the files a MicroPython board needs (maglev firmware bundle ...)"),
 }
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
