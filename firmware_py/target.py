@@ -26,12 +26,24 @@ target: DT, AI, AO, SAFE, CAL, WINDOW, STUCK, LAWS and CHECK (its CRC-32, which 
 import binascii
 import gc
 import struct
+import sys
 
 from firmware_py import control, framing
 from firmware_py.differentiator import make_estimator
 from firmware_py.framing import CMD, CONTROL, LOG, REPORT, RUN, SAMPLE, STATUS
 from firmware_py.period import ControlPeriod, LogRing
 from firmware_py.reference import Reference
+
+try:
+    from time import ticks_diff, ticks_us
+except ImportError:   # CPython
+    from time import perf_counter_ns as _ns
+
+    def ticks_us():
+        return _ns() // 1000
+
+    def ticks_diff(a, b):
+        return a - b
 
 # hil.wire's control operations and status flags (tests/pil/test_framing.py holds them equal).
 OP_RESET, OP_CASE, OP_AI_CONFIG, OP_TRUTH, OP_STATUS, OP_RELEASE = 1, 2, 5, 6, 7, 9
@@ -247,68 +259,83 @@ def controller(cfg, law):
     return ctrl, make_estimator(estimator, cfg.DT)
 
 
-def run(link, cfg, law, periods, case, seed, measure=None):
-    """One run of ``law`` for ``periods`` periods; returns (status, periods done, message, cost).
+class Session:
+    """One run's controller, period and log on a link: open(), then periods(n) as often as wanted
+    (the bench drives them in parts), then the link's safe_state(). ``k`` is the next period, or the
+    one that raised."""
 
-    measure = (m0, m, gc_off): the cost of periods m0 .. m0 + m - 1, as cost = [live heap before them,
-    live heap after them (both after gc.collect()), bytes allocated by them, microseconds]. gc_off
-    disables the collector over them (a stand-in with a large heap), so the third figure is every
-    byte they allocated, garbage included; else it and the time are NO_HEAP."""
-    ctrl, diff = controller(cfg, law)
-    ring = LogRing(1)
-    period = ControlPeriod(link, ctrl, Reference(case), diff, Calibration(*cfg.CAL), link.ai_ch, link.ao_ch,
-                           log=ring, truth=False, h_window=cfg.WINDOW, stuck_periods=cfg.STUCK)
-    m0, m, gc_off = measure if measure is not None else (-1, 0, False)
-    last = m0 + m - 1
-    cost = [NO_HEAP, NO_HEAP, NO_HEAP, NO_HEAP]
-    t0 = 0
-    k = 0
+    def __init__(self, link, cfg, law, case, seed):
+        ctrl, diff = controller(cfg, law)
+        self.ring = LogRing(1)
+        self.period = ControlPeriod(link, ctrl, Reference(case), diff, Calibration(*cfg.CAL), link.ai_ch,
+                                    link.ao_ch, log=self.ring, truth=False, h_window=cfg.WINDOW,
+                                    stuck_periods=cfg.STUCK)
+        self.link = link
+        self.case = case
+        self.seed = seed
+        self.dt = cfg.DT
+        self.k = 0
+
+    def open(self):
+        self.link.open(self.case, self.seed)
+
+    def periods(self, n):
+        step = self.period.step
+        send = self.link.log_row
+        data = self.ring.data
+        dt = self.dt
+        k = self.k
+        try:
+            for k in range(k, k + n):
+                step(k * dt)
+                send(k, data)
+        finally:
+            self.k = k
+        self.k = k + 1 if n > 0 else k
+
+
+def run(link, cfg, law, periods, case, seed, measure=None):
+    """One run of ``law`` for ``periods`` periods; returns (status, periods done, message, heap).
+
+    measure = (m0, m): heap = (live heap before period m0, live heap after period m0 + m - 1), each
+    after gc.collect(); (NO_HEAP, NO_HEAP) without it."""
+    s = Session(link, cfg, law, case, seed)
+    heap = [NO_HEAP, NO_HEAP]
     try:
-        link.open(case, seed)
-        step = period.step
-        send = link.log_row
-        data = ring.data
-        dt = cfg.DT
-        for k in range(periods):
-            if k == m0:
-                gc.collect()
-                cost[0] = mem_alloc()
-                if gc_off:
-                    gc.disable()
-                t0 = ticks_us()
-            step(k * dt)
-            send(k, data)
-            if k == last:
-                if gc_off:
-                    cost[3] = ticks_diff(ticks_us(), t0)
-                    cost[2] = mem_alloc() - cost[0]
-                    gc.enable()
-                gc.collect()
-                cost[1] = mem_alloc()
-        k = periods
+        s.open()
+        if measure is not None:
+            m0, m = measure
+            s.periods(m0)
+            gc.collect()
+            heap[0] = mem_alloc()
+            s.periods(m)
+            gc.collect()
+            heap[1] = mem_alloc()
+            periods -= m0 + m
+        s.periods(periods)
         link.safe_state()
     except LinkClosed:
         raise
     except Exception as exc:   # a trip, a fault, a refused value: the run ends at 0 V with its reason
-        gc.enable()
         try:
             link.safe_state()
         except LinkClosed:
             raise
         except Exception:
             pass   # the emulator's watchdog covers a coil command that did not get through
-        return FAILED, k, "%s at t = %.6f s (period %d)" % (exc, k * cfg.DT, k), cost
-    return DONE, k, "", cost
+        return FAILED, s.k, "%s at t = %.6f s (period %d)" % (exc, s.k * cfg.DT, s.k), heap
+    return DONE, s.k, "", heap
 
 
 class Replay:
-    """A stream that plays recorded emulator bytes and takes whatever is written: the cost bench runs
-    the whole target path on it, link reads included, without a PC on the other side."""
+    """A stream that plays a file of recorded emulator bytes and takes whatever is written: the cost
+    bench runs the whole target path on it, link reads included, without a PC on the other side. The
+    bytes stay in the file, off the heap: MicroPython's collector scans every live block for words
+    that look like pointers, so a large buffer of recorded bytes would keep garbage alive by chance
+    and show as heap growth that the periods did not cause."""
 
-    def __init__(self, data):
-        import io
-
-        self.readinto = io.BytesIO(data).readinto
+    def __init__(self, path):
+        self.readinto = open(path, "rb").readinto
         self.written = 0
 
     def write(self, buf, n):
@@ -316,26 +343,43 @@ class Replay:
         return n
 
 
-def bench(cfg, law, path, case, seed, warm, n):
-    """Run ``law`` on the replay file at ``path`` and print its cost over the n periods after warm
-    (maglev pil --bench reads the line): live heap before/after, bytes allocated, microseconds."""
-    with open(path, "rb") as f:
-        data = f.read()
-    link = LinkRig(Replay(data), cfg.AI, cfg.AO, cfg.SAFE)
-    status, done, text, cost = run(link, cfg, law, warm + n, case, seed, (warm, n, True))
-    print("BENCH %s %d %d %d %d %d %d %s" % (law, status, done, cost[0], cost[1], cost[2], cost[3], text))
+class Bench:
+    """The cost of the target's periods on a replay file, in parts that the stand-in runs as separate
+    top-level calls: its WebAssembly port collects garbage only between them (it cannot scan its own
+    C stack, so gc.collect() inside a call frees nothing and the heap grows instead).
 
+        b = Bench(cfg, law, path, case, seed, warm)   # open + warm periods
+        b.mark()                                      # the live heap, at the top level
+        b.measure(n)                                  # n periods: microseconds, bytes allocated
+        b.mark()                                      # the live heap again: the same call, so the
+                                                      # same compiled code is alive at both marks
+        print(b.line())                               # what maglev pil --bench reads
+    """
 
-try:
-    from time import ticks_diff, ticks_us
-except ImportError:   # CPython
-    from time import perf_counter_ns as _ns
+    def __init__(self, cfg, law, path, case, seed, warm):
+        self.law = law
+        self.session = Session(LinkRig(Replay(path), cfg.AI, cfg.AO, cfg.SAFE), cfg, law, case, seed)
+        self.session.open()
+        self.session.periods(warm)
+        # Every result exists before the measured part, so that storing one allocates nothing.
+        self.marks = [0, 0]
+        self.nmarks = 0
+        self.alloc = self.us = self.n = 0
 
-    def ticks_us():
-        return _ns() // 1000
+    def mark(self):
+        self.marks[self.nmarks] = mem_alloc()
+        self.nmarks += 1
 
-    def ticks_diff(a, b):
-        return a - b
+    def measure(self, n):
+        a0 = mem_alloc()
+        t0 = ticks_us()
+        self.session.periods(n)
+        self.us = ticks_diff(ticks_us(), t0)
+        self.alloc = mem_alloc() - a0
+        self.n = n
+
+    def line(self):
+        return "BENCH %s %d %d %d %d %d" % (self.law, self.n, self.marks[0], self.marks[1], self.alloc, self.us)
 
 
 def serve(stream, cfg, once=False):
@@ -358,10 +402,11 @@ def serve(stream, cfg, once=False):
         elif law_i >= len(control.LAWS) or control.LAWS[law_i] not in cfg.LAWS:
             link.report(REFUSED, 0, NO_HEAP, NO_HEAP, "no controller %d in this bundle" % law_i)
         else:
-            # The heap is measured over 1000 periods from period 100 (past every first-use allocation)
-            # when the run is that long.
-            measure = (100, 1000, False) if periods >= 1100 else None
-            status, done, text, cost = run(link, cfg, control.LAWS[law_i], periods, case, seed, measure)
-            link.report(status, done, cost[0], cost[1], text)
+            # The heap is measured over periods 1000-1999 (past every first-use allocation, which the
+            # first few hundred periods make) when the run is that long, except on the WebAssembly
+            # port, whose gc.collect() inside a call frees nothing (see Bench).
+            measure = (1000, 1000) if periods >= 2000 and sys.platform != "webassembly" else None
+            status, done, text, heap = run(link, cfg, control.LAWS[law_i], periods, case, seed, measure)
+            link.report(status, done, heap[0], heap[1], text)
         if once:
             return

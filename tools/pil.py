@@ -52,7 +52,7 @@ RUNTIME_PACKAGE = "@micropython/micropython-webassembly-pyscript"
 RUNTIME_VERSION = "1.27.0"
 IDLE_S = 10.0          # the target silent this long (no byte) ends the run
 BOOT_S = 10.0          # a board's port back after its reset
-BENCH_WARM = 100       # periods before the measured ones: every first-use allocation is behind
+BENCH_WARM = 1000      # periods before the measured ones: every first-use allocation is behind them
 NODE_HINT = "Node.js >= 18 and npm (Debian: apt-get install nodejs npm; or give --port for a board)"
 # Cortex-M4 estimate: MicroPython cycles per bytecode for this code, a range (docs/pil.md says why).
 M4_HZ = 168e6
@@ -116,13 +116,33 @@ def ensure_runtime() -> tuple[str, Path]:
     return node, rt
 
 
-def standin_command(node, rt, bundle, tty_path=None, code=None) -> list[str]:
+def standin_command(node, rt, bundle, tty_path=None, code=()) -> list[str]:
+    """The stand-in running the bundle's main.py on a tty, or each of ``code`` as a top-level call."""
     cmd = [node, str(STANDIN / "standin.mjs"), "--runtime", str(rt), "--bundle", str(bundle)]
     if tty_path is not None:
         cmd += ["--tty", tty_path]
-    if code is not None:
-        cmd += ["--exec", code]
+    for c in code:
+        cmd += ["--exec", c]
     return cmd
+
+
+def bench_code(law, case, seed, warm, n, path="/replay.bin") -> tuple[str, ...]:
+    """The stand-in's top-level calls of firmware_py.target.Bench (why several: its docstring)."""
+    from tools.firmware_cmd import CONFIG
+
+    return (f"import {CONFIG}\nfrom firmware_py import target\n"
+            f"b = target.Bench({CONFIG}, {law!r}, {path!r}, {case}, {seed}, {warm})",
+            "b.mark()", f"b.measure({n})", "b.mark()", "print(b.line())")
+
+
+def parse_bench(stdout: str) -> dict:
+    """The BENCH line of the stand-in's output as numbers."""
+    line = next((x for x in stdout.splitlines() if x.startswith("BENCH ")), None)
+    if line is None:
+        raise RuntimeError(f"the stand-in printed no BENCH line: {stdout[-300:]!r}")
+    _, law, n, live0, live1, alloc, us = line.split(" ")
+    return {"law": law, "periods": int(n), "heap_live_before_b": int(live0), "heap_live_after_b": int(live1),
+            "allocated_b": int(alloc), "us": int(us)}
 
 
 # ------------------------------------------------------------------------------------------ the relay
@@ -465,7 +485,7 @@ def main(args) -> int:
               file=sys.stderr)
         return 1
     heap = report["heap_live_start"], report["heap_live_end"]
-    heap_text = (f"; target heap live {heap[0]} -> {heap[1]} B over periods 100-1099" if None not in heap else "")
+    heap_text = (f"; target heap live {heap[0]} -> {heap[1]} B over periods 1000-1999" if None not in heap else "")
     print(f"wrote {Path(args.out) / 'metrics.json'} ({len(log)} periods on the {where} in {wall:.1f} s{heap_text})")
     return 0
 
@@ -499,7 +519,7 @@ def replay_stream(log, rig, n_extra=2) -> bytes:
     return bytes(out)
 
 
-def count_bytecodes(law, cfg, replay: bytes, case, seed, warm, n) -> float:
+def count_bytecodes(law, cfg, replay: Path, case, seed, warm, n) -> float:
     """CPython instructions per period of the target's loop over the replay (sys.settrace opcode
     events), periods warm .. warm + n - 1: the difference of two runs, so the handshake cancels."""
     from firmware_py import target
@@ -513,7 +533,7 @@ def count_bytecodes(law, cfg, replay: bytes, case, seed, warm, n) -> float:
                 total[0] += 1
             return tracer
 
-        link = target.LinkRig(target.Replay(replay), cfg.AI, cfg.AO, cfg.SAFE)
+        link = target.LinkRig(target.Replay(str(replay)), cfg.AI, cfg.AO, cfg.SAFE)
         sys.settrace(tracer)
         try:
             status, done, text, _ = target.run(link, cfg, law, periods, case, seed)
@@ -559,24 +579,19 @@ def bench_main(args) -> int:
                                  rig=rig, gains=gains[law])
             replay = replay_stream(log, rig)
             (bundle / "replay.bin").write_bytes(replay)
-            code = (f"import {CONFIG}\nfrom firmware_py import target\n"
-                    f"target.bench({CONFIG}, {law!r}, '/replay.bin', {args.case}, {args.seed}, {warm}, {n})")
-            r = subprocess.run(standin_command(node, rt, bundle, code=code), capture_output=True, text=True,
-                               timeout=600)
-            line = next((x for x in r.stdout.splitlines() if x.startswith("BENCH ")), None)
-            if r.returncode != 0 or line is None:
+            r = subprocess.run(standin_command(node, rt, bundle, code=bench_code(law, args.case, args.seed, warm, n)),
+                               capture_output=True, text=True, timeout=600)
+            if r.returncode != 0:
                 raise RuntimeError(f"the stand-in's bench of {law} failed: {(r.stderr.strip() or r.stdout)[-500:]}")
-            _, _, status, done, live0, live1, alloc, us, *text = line.split(" ")
-            if int(status) != DONE:
-                raise RuntimeError(f"{law} on the replay under MicroPython: {' '.join(text)}")
-            us_per = int(us) / n
-            bc = count_bytecodes(law, cfg, replay, args.case, args.seed, warm, min(n, 300))
+            got = parse_bench(r.stdout)
+            us_per = got["us"] / n
+            bc = count_bytecodes(law, cfg, bundle / "replay.bin", args.case, args.seed, warm, min(n, 300))
             lo, hi = (bc * c / M4_HZ * 1e6 for c in M4_CYCLES_PER_BYTECODE)
             res["controllers"][law] = {
                 "us_per_period": round(us_per, 2), "budget_fraction_1khz": round(us_per / 1000.0, 4),
-                "heap_live_before_b": int(live0), "heap_live_after_b": int(live1),
-                "heap_growth_per_period_b": (int(live1) - int(live0)) / n,
-                "allocated_per_period_b": int(alloc) / n,
+                "heap_live_before_b": got["heap_live_before_b"], "heap_live_after_b": got["heap_live_after_b"],
+                "heap_growth_per_period_b": (got["heap_live_after_b"] - got["heap_live_before_b"]) / n,
+                "allocated_per_period_b": got["allocated_b"] / n,
                 "cpython_bytecodes_per_period": round(bc, 1),
                 "cortex_m4_168mhz_us_estimate": [round(lo), round(hi)],
             }

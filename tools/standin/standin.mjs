@@ -2,7 +2,8 @@
 //
 //   node standin.mjs --runtime DIR --bundle DIR --tty /dev/pts/N     run the bundle's main.py, its link
 //                                                                    bridged to that tty
-//   node standin.mjs --runtime DIR --bundle DIR --exec CODE          run CODE instead (prints to stdout)
+//   node standin.mjs --runtime DIR --bundle DIR --exec CODE ...      run each CODE instead, in order, each
+//                                                                    a top-level call (prints to stdout)
 //
 // DIR of --runtime holds node_modules/@micropython/micropython-webassembly-pyscript (npm ci with
 // tools/standin/package-lock.json). The bundle's files are copied into the runtime's file system at
@@ -14,8 +15,12 @@ import fs from "fs";
 import path from "path";
 import { pathToFileURL } from "url";
 
-const args = {};
-for (let i = 2; i < process.argv.length; i += 2) args[process.argv[i].replace(/^--/, "")] = process.argv[i + 1];
+const args = { exec: [] };
+for (let i = 2; i < process.argv.length; i += 2) {
+  const key = process.argv[i].replace(/^--/, "");
+  if (key === "exec") args.exec.push(process.argv[i + 1]);
+  else args[key] = process.argv[i + 1];
+}
 const entry = path.join(args.runtime, "node_modules", "@micropython", "micropython-webassembly-pyscript",
                         "micropython.mjs");
 const { loadMicroPython } = await import(pathToFileURL(entry).href);
@@ -74,7 +79,8 @@ if (args.tty) {
 }
 
 try {
-  mp.runPython(args.exec !== undefined ? args.exec : "import main");
+  // Separate calls: this port collects garbage only between them (it cannot scan its own C stack).
+  for (const code of args.exec.length ? args.exec : ["import main"]) mp.runPython(code);
 } catch (e) {
   process.stdout.write(out.join("\n"));
   process.stderr.write(`MicroPython ${e.type || e.name}: ${e.message}\n`);
