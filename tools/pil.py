@@ -51,6 +51,10 @@ STANDIN = Path(__file__).resolve().parent / "standin"
 RUNTIME_PACKAGE = "@micropython/micropython-webassembly-pyscript"
 RUNTIME_VERSION = "1.27.0"
 IDLE_S = 10.0          # the target silent this long (no byte) ends the run
+# The emulator's watchdog, in wall seconds. In lockstep the plant does not move between commands, so
+# the 0.1 s default protects nothing here; it would only trip on a slow target (a board's period takes
+# milliseconds) or a stalled PC, and end a run that is still bit for bit the experiment.
+WATCHDOG_S = 5.0
 BOOT_S = 10.0          # a board's port back after its reset
 BENCH_WARM = 1000      # periods before the measured ones: every first-use allocation is behind them
 NODE_HINT = "Node.js >= 18 and npm (Debian: apt-get install nodejs npm; or give --port for a board)"
@@ -276,7 +280,8 @@ def run_frame(law: str, periods: int, case: int, seed: int, check: int) -> bytes
 
 def spawn_emulator(case, seed, dt, rig_arg, log_file):
     cmd = [sys.executable, "-m", "tools.cli", "hil", "serve", "--link", "serial", "--mode", "lockstep",
-           "--case", str(case), "--seed", str(seed), "--dt", repr(dt), "--linger", "0"]
+           "--case", str(case), "--seed", str(seed), "--dt", repr(dt), "--linger", "0",
+           "--watchdog-periods", str(max(1, round(WATCHDOG_S / dt)))]
     if rig_arg:
         cmd += ["--rig", str(rig_arg)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log_file, text=True,
