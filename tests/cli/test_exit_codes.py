@@ -111,6 +111,24 @@ case("estimators-seed-negative", "estimators", "scan", "--seeds", "-1")
 case("plot-not-a-folder", "plot", "{file}")
 case("plot-no-metrics", "plot", "{out}")
 case("hil-soak-unknown-link", "hil", "soak", "--links", "usb", "--out", "{out}")
+PIL = ["pil", "--no-figures", *SHORT]
+case("pil-duration-zero", "pil", "--duration", "0", "--out", "{out}")
+case("pil-seed-negative", *PIL, "--seed", "-1", "--out", "{out}")
+case("pil-unknown-controller", *PIL, "--controller", "pid", "--out", "{out}")
+case("pil-all-without-bench", *PIL, "--controller", "all", "--out", "{out}")
+case("pil-port-without-target", *PIL, "--port", "/dev/null", "--out", "{out}")
+case("pil-target-without-port", *PIL, "--target", "rp2", "--out", "{out}")
+case("pil-bench-with-port", "pil", "--bench", "--port", "/dev/null", "--no-upload")
+case("pil-no-out", *PIL)
+case("pil-rig-missing", *PIL, "--rig", "no-such-rig", "--out", "{out}")
+for what, path in OUT_CASES:
+    case(f"pil-out-{what}", *PIL, "--out", path)
+case("firmware-no-action", "firmware")
+case("firmware-bundle-unknown-target", "firmware", "bundle", "--target", "avr", "--out", "{out}")
+case("firmware-bundle-dt-huge", "firmware", "bundle", "--target", "unix", "--dt", "10", "--out", "{out}")
+case("firmware-bundle-gains-key", "firmware", "bundle", "--target", "unix", "--gains", "{gains:key}", "--out", "{out}")
+for what, path in OUT_CASES:
+    case(f"firmware-bundle-out-{what}", "firmware", "bundle", "--target", "unix", "--out", path)
 
 
 @pytest.fixture(scope="module")
