@@ -336,10 +336,8 @@ class Replay:
 
     def __init__(self, path):
         self.readinto = open(path, "rb").readinto
-        self.written = 0
 
     def write(self, buf, n):
-        self.written += n
         return n
 
 
@@ -382,8 +380,8 @@ class Bench:
         return "BENCH %s %d %d %d %d %d" % (self.law, self.n, self.marks[0], self.marks[1], self.alloc, self.us)
 
 
-def serve(stream, cfg, once=False):
-    """Wait for RUN frames on the stream and run each; ``once``: return after the first."""
+def serve(stream, cfg):
+    """Wait for RUN frames on the stream and run each, until the stream closes (LinkClosed)."""
     link = LinkRig(stream, cfg.AI, cfg.AO, cfg.SAFE)
     while True:
         try:
@@ -408,5 +406,3 @@ def serve(stream, cfg, once=False):
             measure = (1000, 1000) if periods >= 2000 and sys.platform != "webassembly" else None
             status, done, text, heap = run(link, cfg, control.LAWS[law_i], periods, case, seed, measure)
             link.report(status, done, heap[0], heap[1], text)
-        if once:
-            return

@@ -307,7 +307,7 @@ def _stop(proc, timeout=5.0) -> None:
         proc.stdout.close()
 
 
-def _open_tty(path: str, baudrate: int) -> "serial.Serial":
+def _open_tty(path: str, baudrate: int):
     import serial
 
     return serial.Serial(path, baudrate=baudrate, timeout=0, write_timeout=1.0)
@@ -348,6 +348,7 @@ def pil_run(law, *, case, duration, dt, seed, rig, rig_arg, gains, work: Path, p
     if port is None:
         node, rt = ensure_runtime()
     bundle = work / "bundle"
+    # With --no-upload the bundle only gives the config check, which is the same for every target.
     info = build_bundle("unix" if port is None else (target or "rp2"), bundle, rig, gains, dt)
     check = int(info["check"], 16)
     procs = []
