@@ -1,7 +1,7 @@
 """The ``maglev`` command line: one console script, one module per subcommand.
 
 Each subcommand module is imported only when that subcommand runs (so ``maglev check`` does not pay
-for matplotlib or pinocchio) and exposes two functions:
+for matplotlib) and exposes two functions:
 
     add_arguments(parser: argparse.ArgumentParser) -> None
     main(args: argparse.Namespace) -> int          # exit status
@@ -49,6 +49,23 @@ DURATION_MAX_S = 1e6
 
 class UsageError(ValueError):
     """A bad command-line value or configuration: shown as one line, exit status 2."""
+
+
+# The optional packages, each with the extra of pyproject.toml that installs it. The core never
+# imports them; a command that needs one asks ``require`` before it starts.
+EXTRAS = {"pinocchio": "robot", "scipy": "mat"}
+
+
+def require(module: str, what: str):
+    """``module`` (a key of EXTRAS) imported, or a UsageError saying that ``what`` needs it and
+    how to install it."""
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        if exc.name != module:   # the package is there but broken: say what broke
+            raise UsageError(f"{what} needs {module}, which cannot be imported: {exc}") from None
+        raise UsageError(f"{what} needs {module}, which is not installed: "
+                         f"pip install 'maglev-ftdo[{EXTRAS[module]}]'") from None
 
 
 _started = False

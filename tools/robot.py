@@ -9,6 +9,11 @@ disturbance (36), integrated with RK4.
 The arm starts at rest, offset from the reference by --offset rad on every joint (signs +, -, +; or
 drawn uniformly in +-offset when --seed is given), so that the figures show the reaching phase as the
 paper's do. Scoring windows start at 1 s (or at half the run when it is shorter than 2 s).
+
+Outputs in --out: ``log_<law>.csv``, metrics.json, Figs 3-9 in each --format and, with --format mat,
+robot.mat. The arm's dynamics come from pinocchio, the ``[robot]`` extra: this module imports it
+(through hil.arm) only when a simulation runs, and ``maglev robot`` without it is refused at once
+with the command that installs it.
 """
 from __future__ import annotations
 
@@ -20,9 +25,9 @@ import time
 
 import numpy as np
 
-from hil.arm import ArmModel, ArmParams, ArmPlant, inverse_kinematics, lumped_uncertainty, reference_path
-from tools.cli import UsageError, dt_s, duration_s, seed
-from tools.outputs import REMOVE, atomic_open, atomic_write_text, check_log_fits, deferred_interrupt, prepare_out_dir
+from tools.cli import UsageError, dt_s, duration_s, require, seed
+from tools.outputs import (REMOVE, atomic_open, atomic_write_text, check_log_fits, chosen_formats, deferred_interrupt,
+                           format_option, prepare_out_dir, software_provenance)
 
 LAWS = ("proposed", "nftsmc1", "nftsmc2")
 LABELS = {"proposed": "Proposed", "nftsmc1": "NFTSMC1 (38)", "nftsmc2": "NFTSMC2 (39)"}
@@ -53,6 +58,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--seed", type=seed, default=None,
                         help="draw the initial offsets uniformly in +-offset from this seed "
                              "(default: fixed offsets +offset, -offset, +offset)")
+    parser.add_argument("--format", type=format_option(), metavar="FMT[,FMT]",
+                        help="png, svg, pdf (figures) and mat (robot.mat), comma-separated (default png)")
     parser.add_argument("--no-figures", action="store_true", help="write metrics and logs only")
 
 
@@ -64,8 +71,11 @@ def _make_controller(law: str, dt: float):
     return make_arm_controller(law, dt, n=3)
 
 
-def reference(n_steps: int, dt: float, params: ArmParams):
-    """Cartesian path (37) and joint references (elbow up) at t_k = k dt, k = 0..n_steps."""
+def reference(n_steps: int, dt: float, params):
+    """Cartesian path (37) and joint references (elbow up) at t_k = k dt, k = 0..n_steps, for the
+    arm of ``params`` (hil.arm.ArmParams)."""
+    from hil.arm import inverse_kinematics, reference_path
+
     t = np.arange(n_steps + 1) * dt
     p, pd, pdd = reference_path(t)
     q, qd, qdd = inverse_kinematics(p, pd, pdd, params, elbow="up")
@@ -80,8 +90,12 @@ def initial_offset(offset: float, seed: int | None) -> np.ndarray:
 
 
 def simulate(law: str, dt: float, duration: float, q_offset, substeps: int = 1,
-             params: ArmParams = ArmParams(), model: ArmModel | None = None, ref=None) -> dict:
-    """One closed-loop run; returns the log as arrays (the CSV columns, by name)."""
+             params=None, model=None, ref=None) -> dict:
+    """One closed-loop run of the arm of ``params`` (hil.arm.ArmParams, default the paper's) and its
+    ``model`` (hil.arm.ArmModel); returns the log as arrays (the CSV columns, by name)."""
+    from hil.arm import ArmModel, ArmParams, ArmPlant, lumped_uncertainty
+
+    params = params or ArmParams()
     n = int(round(duration / dt))
     t, p_ref, qr, qrd, qrdd = ref if ref is not None else reference(n, dt, params)
     model = model or ArmModel(params)
@@ -139,13 +153,17 @@ def metrics(log: dict, law: str, duration: float) -> dict:
     }
 
 
-def write_csv(path: str, log: dict) -> None:
-    data = np.column_stack([log["t"], log["q"], log["qd"], log["qr"], log["qrd"], log["p"], log["p_ref"],
+def _table(log: dict) -> np.ndarray:
+    """The log's columns in CSV order (COLUMNS)."""
+    return np.column_stack([log["t"], log["q"], log["qd"], log["qr"], log["qrd"], log["p"], log["p_ref"],
                             log["e"], log["tau"], log["delta_true"], log["delta_hat"], log["delta_star"],
                             log["s"]])
+
+
+def write_csv(path: str, log: dict) -> None:
     with atomic_open(path, "w", newline="") as f:
         csv.writer(f).writerow(COLUMNS)
-        np.savetxt(f, data, fmt="%.17g", delimiter=",")   # reads back to the same doubles
+        np.savetxt(f, _table(log), fmt="%.17g", delimiter=",")   # reads back to the same doubles
 
 
 def _fmt(v, scale=1.0, digits=3):
@@ -187,12 +205,27 @@ def _check_args(args):
         raise UsageError(f"--offset must be within +-0.5 rad, got {args.offset!r}")
 
 
+def write_mat(path, logs: dict, result: dict) -> None:
+    """The logs (as simulate returns them, by law) under their CSV columns and metrics.json, as a
+    MAT file (tools.matfile)."""
+    from tools.matfile import write_mat as write
+
+    write(path, {law: dict(zip(COLUMNS, _table(log).T)) for law, log in logs.items()}, result)
+
+
 def main(args) -> int:
+    pinocchio = require("pinocchio", "maglev robot")
+    from hil.arm import ArmModel, ArmParams
+
     _check_args(args)
+    figure_formats, mat = chosen_formats(args.format, args.no_figures)
     laws = LAWS if args.controller == "all" else (args.controller,)
     n = int(round(args.duration / args.dt))
-    check_log_fits(n + 1, _DOUBLES_PER_STEP + _DOUBLES_PER_STEP_PER_LAW * len(laws),
-                   f"--duration {args.duration:g} s at --dt {args.dt:g} s")
+    what = f"--duration {args.duration:g} s at --dt {args.dt:g} s"
+    check_log_fits(n + 1, _DOUBLES_PER_STEP + _DOUBLES_PER_STEP_PER_LAW * len(laws), what)
+    if mat:
+        from tools.matfile import check_fits
+        check_fits(n + 1, len(COLUMNS), what)
     prepare_out_dir(args.out, replace=REMOVE, who="maglev robot")
     params = ArmParams()
     model = ArmModel(params)
@@ -207,6 +240,8 @@ def main(args) -> int:
         "reference": {"min_abs_sin_q3": float(np.min(np.abs(np.sin(qr[:, 2])))),
                       "min_radius_m": float(np.min(np.hypot(ref[1][:, 0], ref[1][:, 1])))},
         "controllers": {},
+        "provenance": {"seed": args.seed, **software_provenance(),
+                       "pinocchio": pinocchio.__version__},
     }
     logs = {}
     t_start = time.perf_counter()
@@ -220,11 +255,13 @@ def main(args) -> int:
     with deferred_interrupt(who="maglev robot"):
         for law, log in logs.items():
             write_csv(os.path.join(args.out, f"log_{law}.csv"), log)
+        if mat:
+            write_mat(os.path.join(args.out, "robot.mat"), logs, result)
         atomic_write_text(os.path.join(args.out, "metrics.json"), json.dumps(result, indent=2) + "\n")
-        if not args.no_figures:
+        if figure_formats:
             from tools.figures import plot_robot
-            plot_robot(args.out, logs, window_start=window_start(args.duration))
+            plot_robot(args.out, logs, figure_formats, window_start=window_start(args.duration))
     print(table(result))
-    what = "logs, metrics" + ("" if args.no_figures else " and figures")
+    what = ", ".join(["logs", "metrics"] + (["robot.mat"] if mat else []) + (["figures"] if figure_formats else []))
     print(f"total {time.perf_counter() - t_start:.2f} s wall; wrote {what} to {args.out}")
     return 0
