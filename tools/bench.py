@@ -19,6 +19,8 @@ machine is shared and noisy). Keys:
 * ``estimator_step_us``: per velocity estimator spec (the defaults and the common one), one ``step(h)``.
   Which estimator each controller gets is chosen in the closed loop by ``maglev estimators scan``;
 * ``link_rtt_us``: round trips over the HIL links (tools.hil_cmd.bench_link), when available.
+
+On a terminal a progress bar on stderr counts the timed rounds (tools.progress); stdout gets the JSON.
 """
 from __future__ import annotations
 
@@ -63,7 +65,7 @@ def _inputs(hs):
     return rows
 
 
-def bench_steps(repeats=15):
+def bench_steps(repeats=15, tick=None):
     import simple_pid
 
     hs = _samples()
@@ -113,11 +115,13 @@ def bench_steps(repeats=15):
     times = {k: [] for k in jobs}
     for fn in jobs.values():
         fn()  # warm-up
+    _tick(tick)
     for _ in range(repeats):
         for k, fn in jobs.items():
             t0 = time.perf_counter()
             fn()
             times[k].append(time.perf_counter() - t0)
+        _tick(tick)
     us = {k: statistics.median(v) / n * 1e6 for k, v in times.items()}
     out = {"controller_step_us": {law: us["step:" + law] for law in control.LAWS},
            "period_us": {law: us["period:" + law] for law in control.LAWS},
@@ -131,7 +135,12 @@ def bench_steps(repeats=15):
     return out
 
 
-def bench_driver(repeats=15, number=20000):
+def _tick(tick):
+    if tick is not None:
+        tick()
+
+
+def bench_driver(repeats=15, number=20000, tick=None):
     """The DAQ layer's own cost on sim://maglev: read_ai(0), and write_ao on AO 1 (not the coil, so
     no plant step is in the figure); medians of loops, like the rest."""
     import drivers
@@ -154,10 +163,14 @@ def bench_driver(repeats=15, number=20000):
                 t0 = time.perf_counter()
                 fn()
                 times[k].append(time.perf_counter() - t0)
+            _tick(tick)
     return {"driver_call_us": {k: statistics.median(v) / number * 1e6 for k, v in times.items()}}
 
 
-def bench_realtime(seconds=10.0, repeats=5):
+REALTIME_RUNS = 5
+
+
+def bench_realtime(seconds=10.0, repeats=REALTIME_RUNS, tick=None):
     """One run lasts about a tenth of a second, shorter than this VM's stalls: the median of several."""
     from tools.experiment import run_controller
     walls = []
@@ -165,6 +178,7 @@ def bench_realtime(seconds=10.0, repeats=5):
         t0 = time.perf_counter()
         run_controller("proposed", case=1, duration=seconds, dt=DT, seed=0)
         walls.append(time.perf_counter() - t0)
+        _tick(tick)
     wall = statistics.median(walls)
     return {"experiment_realtime_factor": seconds / wall, "experiment_wall_s": wall,
             "experiment_simulated_s": seconds, "experiment_runs": repeats}
@@ -179,12 +193,17 @@ def bench_links():
 
 
 def run_all(repeats=15, link=True, realtime_seconds=10.0):
+    from tools.progress import bar
+
     res = {"machine": {"cores": __import__("os").cpu_count(), "python": __import__("platform").python_version()}}
-    res.update(bench_steps(repeats))
-    res.update(bench_driver(repeats))
-    res.update(bench_realtime(realtime_seconds))
-    if link:
-        res["link_rtt_us"] = bench_links()
+    # rounds: the steps' warm-up and repeats, the driver's repeats, the realtime runs, the links as one
+    with bar(2 * repeats + 1 + REALTIME_RUNS + int(link), "bench", "round") as rounds:
+        res.update(bench_steps(repeats, rounds.update))
+        res.update(bench_driver(repeats, tick=rounds.update))
+        res.update(bench_realtime(realtime_seconds, tick=rounds.update))
+        if link:
+            res["link_rtt_us"] = bench_links()
+            rounds.update()
     return res
 
 

@@ -4,7 +4,8 @@ Stage 1 (t < 20 s): no external disturbance; stage 2 (t >= 20 s): eq (42) (case 
 (case 2), applied by the emulated rig. Each controller runs from the same initial state (ball on the
 stand, 26 mm) on a freshly opened DAQ with the same seed, through the same ControlPeriod the
 real-time executive uses. Outputs in --out: metrics.json (docs/outputs.md), one CSV log per
-controller, the figures of Figs 12-16, and the metrics table on stdout.
+controller, the figures of Figs 12-16 in each --format, experiment.mat with --format mat, and the
+metrics table on stdout.
 """
 from __future__ import annotations
 
@@ -22,7 +23,8 @@ from firmware_py.period import LOG_COLUMNS, ControlPeriod, LogRing, stuck_period
 from firmware_py.reference import Reference
 from tools.cli import UsageError, daq_url, dt_s, duration_s, run_started, seed
 from tools.gains import load_gains
-from tools.outputs import REMOVE, atomic_write_text, check_log_fits, deferred_interrupt, prepare_out_dir, write_log_csv
+from tools.outputs import (REMOVE, atomic_write_text, check_log_fits, chosen_formats, deferred_interrupt,
+                           format_option, prepare_out_dir, software_provenance, write_log_csv)
 from tools.estimators import DEFAULT_ESTIMATORS, parse_estimator_option
 from tools.metrics import SETTLE_S, compute_metrics, onset, windows
 from tools.rigfile import load_rig
@@ -45,7 +47,8 @@ def add_arguments(p):
     p.add_argument("--estimator", metavar="SPEC",
                    help="velocity estimator: SPEC for all (svf:HZ, fo:MS ms, levant:L) or proposed=SPEC,nftsmc1=SPEC,...; "
                         "default each controller's own, chosen by `maglev estimators scan`")
-    p.add_argument("--format", choices=("png", "svg", "pdf"), default="png", help="figure format (default png)")
+    p.add_argument("--format", type=format_option(), metavar="FMT[,FMT]",
+                   help="png, svg, pdf (figures) and mat (experiment.mat), comma-separated (default png)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--out", required=True, help="output folder")
 
@@ -107,9 +110,9 @@ class RunAborted(RuntimeError):
 
 def run_experiment(case=1, controllers=ALL, daq="sim://maglev", duration=PAPER_DURATION, dt=1e-3, seed=0,
                    out=None, rig=None, figures=True, gains=None, observer_form=None, daq_kwargs=None,
-                   quiet=True, estimators=None, fmt="png"):
+                   quiet=True, estimators=None, fmt="png", mat=False):
     """Run the experiment for each controller; write the outputs to ``out`` (if given) and return the
-    metrics.json object."""
+    metrics.json object. ``fmt``: the figure format or formats; ``mat``: write experiment.mat too."""
     rig = load_rig(rig) if rig is None or isinstance(rig, (str, Path)) else rig
     gains = dict(TABLE2) if gains is None else gains
     estimators = {law: spec_of(make_estimator((estimators or {}).get(law) or DEFAULT_ESTIMATORS[law], dt))
@@ -142,7 +145,7 @@ def run_experiment(case=1, controllers=ALL, daq="sim://maglev", duration=PAPER_D
                                   "detail": str(aborted.cause)})
     if out is not None:
         with deferred_interrupt(who="maglev experiment"):
-            write_outputs(out, logs, metrics, case, figures=figures and aborted is None, fmt=fmt)
+            write_outputs(out, logs, metrics, case, figures=figures and aborted is None, fmt=fmt, mat=mat)
     if aborted is not None:
         # Outputs are on disk; now fail as the cause did (Ctrl-C stays Ctrl-C for the CLI's exit 130).
         if isinstance(aborted.cause, KeyboardInterrupt):
@@ -165,42 +168,34 @@ def metrics_document(case, dt, duration, daq, controllers, events=(), **extra):
 def provenance(rig, gains, seed, estimators=None):
     """What reproduces a run: resolved gains and rig, estimator, seed, versions, commit, command line."""
     import dataclasses
-    import platform
-    import sys
-    from importlib import metadata
 
-    try:
-        version = metadata.version("maglev-ftdo")
-    except metadata.PackageNotFoundError:
-        version = None
     return {"gains": {law: dataclasses.asdict(g) for law, g in gains.items()},
-            "rig": dataclasses.asdict(rig), "estimators": estimators, "seed": seed,
-            "version": version, "commit": _git_commit(), "command": sys.argv,
-            "python": platform.python_version(), "numpy": np.__version__}
+            "rig": dataclasses.asdict(rig), "estimators": estimators, "seed": seed, **software_provenance()}
 
 
-def _git_commit():
-    """HEAD of the checkout the package runs from, or None (an installed wheel, no git)."""
-    import subprocess
-
-    try:
-        r = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent, capture_output=True,
-                           text=True, timeout=5)
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return r.stdout.strip() or None if r.returncode == 0 else None
-
-
-def write_outputs(out, logs, metrics, case, figures=True, fmt="png"):
-    """One CSV per controller, metrics.json and (optionally) the figures, in ``out``."""
+def write_outputs(out, logs, metrics, case, figures=True, fmt="png", mat=False):
+    """One CSV per controller, experiment.mat (``mat``), metrics.json and (``figures``) the figures
+    in each ``fmt``, in ``out``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     for law, log in logs.items():
         write_log_csv(out / f"{law}.csv", log)
+    if mat:
+        write_log_mat(out / "experiment.mat", logs, metrics)
     atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
     if figures and any(len(log) > 1 for log in logs.values()):
         from tools.figures import plot_experiment
         plot_experiment(out, logs, metrics, case, fmt)
+
+
+def write_log_mat(path, logs, metrics):
+    """The logs ({law: rows of LOG_COLUMNS}) and metrics.json as a MAT file (tools.matfile)."""
+    from tools.logstream import HEADER
+    from tools.matfile import write_mat
+
+    headers = HEADER.strip().split(",")
+    write_mat(path, {law: dict(zip(headers, np.asarray(log, dtype=float).reshape(-1, len(headers)).T))
+                     for law, log in logs.items()}, metrics)
 
 
 def stage2_note(metrics):
@@ -243,22 +238,27 @@ def main(args):
     rig = load_rig(args.rig)
     gains = load_gains(args.gains)
     estimators = parse_estimator_option(args.estimator, controllers) if args.estimator else None
+    figure_formats, mat = chosen_formats(args.format, args.no_figures)
     n = int(round(args.duration / args.dt))
     if n < 1:
         raise UsageError(f"--duration {args.duration:g} s is shorter than one period (--dt {args.dt:g} s)")
+    what = f"--duration {args.duration:g} s at --dt {args.dt:g} s"
     # every controller's log is kept for the figures, and the one running is copied once
-    check_log_fits(n * (len(controllers) + 1), len(LOG_COLUMNS), f"--duration {args.duration:g} s at --dt {args.dt:g} s")
+    check_log_fits(n * (len(controllers) + 1), len(LOG_COLUMNS), what)
+    if mat:
+        from tools.matfile import check_fits
+        check_fits(n, len(LOG_COLUMNS), what)
     prepare_out_dir(args.out, replace=REMOVE, who="maglev experiment")
     print(f"maglev experiment: case {args.case}, {', '.join(controllers)} on {args.daq}", flush=True)
     t0 = time.perf_counter()
     metrics = run_experiment(case=args.case, controllers=controllers, daq=args.daq, duration=args.duration,
-                             dt=args.dt, seed=args.seed, out=args.out, rig=rig, figures=not args.no_figures,
+                             dt=args.dt, seed=args.seed, out=args.out, rig=rig, figures=bool(figure_formats),
                              gains=gains, observer_form=args.observer_form, quiet=False, estimators=estimators,
-                             fmt=args.format)
+                             fmt=figure_formats, mat=mat)
     print(format_table(metrics))
     note = stage2_note(metrics)
     if note:
         print(note)
-    what = "logs" if args.no_figures else "logs and figures"
+    what = ", ".join(["logs"] + (["experiment.mat"] if mat else []) + (["figures"] if figure_formats else []))
     print(f"wrote {Path(args.out) / 'metrics.json'}, {what} in {time.perf_counter() - t0:.1f} s")
     return 0

@@ -1,10 +1,12 @@
-"""The figures: the maglev experiment's Figs 12-16 (``plot_experiment``) and the arm's Figs 3-9
-(``plot_robot``), drawn so that every trace can be read.
+"""The figures: the maglev experiment's Figs 12-16 (``plot_experiment``), the arm's Figs 3-9
+(``plot_robot``), the loop-timing histograms (``plot_jitter``) and the jitter sweep (``plot_sweep``),
+drawn so that every trace can be read.
 
 The controllers' errors differ by an order of magnitude and the baselines' voltages chatter over
 the proposed law's, so one shared linear axis hides traces: positions, errors and voltages get one
-panel per controller, and the errors a shared log-scale panel of their running RMS as well. Figures
-are written as png, svg or pdf (``fmt``); matplotlib is imported only here, and only when drawing.
+panel per controller, and the errors a shared log-scale panel of their running RMS as well. Each
+figure is written in every format of ``fmt`` (one of png, svg, pdf, or a sequence of them), with
+the same bytes for the same data; matplotlib is imported only here, and only when drawing.
 """
 from __future__ import annotations
 
@@ -14,8 +16,7 @@ import numpy as np
 
 from firmware_py.period import LOG_COLUMNS
 from tools.metrics import SLOPE_S, delta_slope
-
-FORMATS = ("png", "svg", "pdf")
+from tools.outputs import FIGURE_FORMATS as FORMATS
 LABELS = {"proposed": "Proposed", "nftsmc1": "NFTSMC1 (47)", "nftsmc2": "NFTSMC2 (48)"}
 ARM_LABELS = {"proposed": "Proposed", "nftsmc1": "NFTSMC1 (38)", "nftsmc2": "NFTSMC2 (39)"}
 COLOURS = {"proposed": "tab:red", "nftsmc1": "tab:blue", "nftsmc2": "tab:green"}
@@ -33,9 +34,12 @@ def _pyplot():
     return plt
 
 
-def _check_fmt(fmt):
-    if fmt not in FORMATS:
+def _formats(fmt):
+    fmts = (fmt,) if isinstance(fmt, str) else tuple(fmt)
+    bad = [f for f in fmts if f not in FORMATS]
+    if bad or not fmts:
         raise ValueError(f"figure format {fmt!r}: valid formats are {', '.join(FORMATS)}")
+    return fmts
 
 
 def stage_onset(metrics, t_end):
@@ -67,25 +71,25 @@ def _sorted(logs):
 
 class _Saver:
     def __init__(self, plt, out, fmt):
-        self.plt, self.out, self.fmt, self.files = plt, str(out), fmt, []
+        self.plt, self.out, self.fmts, self.files = plt, str(out), _formats(fmt), []
 
     def __call__(self, fig, stem):
         fig.tight_layout()
-        path = os.path.join(self.out, f"{stem}.{self.fmt}")
-        # No date and a fixed id salt (svg ids are random otherwise): the same logs give the same bytes.
-        meta = {"png": {"Software": None}, "svg": {"Date": None}, "pdf": {"CreationDate": None}}[self.fmt]
-        with self.plt.rc_context({"svg.hashsalt": "maglev-ftdo"}):
-            fig.savefig(path, dpi=110, metadata=meta)
+        for fmt in self.fmts:
+            path = os.path.join(self.out, f"{stem}.{fmt}")
+            # No date and a fixed id salt (svg ids are random otherwise): the same logs give the same bytes.
+            meta = {"png": {"Software": None}, "svg": {"Date": None}, "pdf": {"CreationDate": None}}[fmt]
+            with self.plt.rc_context({"svg.hashsalt": "maglev-ftdo"}):
+                fig.savefig(path, dpi=110, metadata=meta)
+            self.files.append(path)
         self.plt.close(fig)
-        self.files.append(path)
 
 
 def plot_experiment(out_dir, logs, metrics, case, fmt="png"):
     """Figs 12-16 of one experiment from its logs ({law: (N, 10) array, columns LOG_COLUMNS}) and its
     metrics.json object; returns the paths written."""
-    _check_fmt(fmt)
-    plt = _pyplot()
-    save = _Saver(plt, out_dir, fmt)
+    save = _Saver(_pyplot(), out_dir, fmt)
+    plt = save.plt
     laws = _sorted(logs)
     any_log = logs[laws[0]]
     t_end = max(float(logs[law][-1, 0]) for law in laws)
@@ -200,9 +204,8 @@ def plot_experiment(out_dir, logs, metrics, case, fmt="png"):
 def plot_robot(out_dir, logs, fmt="png", window_start=1.0):
     """Figs 3-9 of the arm simulation from tools.robot.simulate's logs ({law: dict of arrays});
     returns the paths written."""
-    _check_fmt(fmt)
-    plt = _pyplot()
-    save = _Saver(plt, out_dir, fmt)
+    save = _Saver(_pyplot(), out_dir, fmt)
+    plt = save.plt
     laws = _sorted(logs)
 
     def per_joint(stem, key, ylabel, title, truth=None, only_proposed=False, log_abs=False):
@@ -293,4 +296,75 @@ def plot_robot(out_dir, logs, fmt="png", window_start=1.0):
     if prop is not None:
         per_joint("fig9_delta_star", "delta_star", "Delta* [rad/s^3]", "Adaptive gain Delta*(t) of (17) (Fig. 9)",
                   only_proposed=True)
+    return save.files
+
+
+# The three histograms of a jitter.json: its key, the key of their percentiles, the panel's title.
+JITTER_PANELS = (("period_error", "period_error_us", "period error (start - deadline)"),
+                 ("compute", "compute_us", "compute time (body minus DAQ I/O)"),
+                 ("io", "io_us", "DAQ I/O time (read + write)"))
+HIST_STEPS = 400              # steps at most per histogram: the drawing costs the same for any run
+HIST_FLOOR = 0.5              # log axis: empty bins sit on this floor, under the one-count level
+
+
+def plot_jitter(out_dir, result, fmt="png"):
+    """``jitter_hist``: the period error, compute and I/O time histograms of a jitter.json object
+    (``histograms_us``, non-empty bins of the loop's fixed-width counts), each re-binned to at most
+    HIST_STEPS steps over its occupied range and drawn as one filled step outline on log counts."""
+    save = _Saver(_pyplot(), out_dir, fmt)
+    fig, axes = save.plt.subplots(3, 1, figsize=(8, 8))
+    for ax, (key, summary, name) in zip(axes, JITTER_PANELS):
+        h, s = result["histograms_us"][key], result[summary]
+        ax.set_xlabel("us")
+        ax.set_ylabel("periods")
+        ax.grid(alpha=0.3)
+        if not h["bins"]:
+            ax.set_title(f"{name}: no periods", fontsize=9)
+            continue
+        width = h["bin_us"]
+        index = np.rint(np.array([e for e, _ in h["bins"]]) / width).astype(np.int64)
+        counts = np.array([c for _, c in h["bins"]], dtype=float)
+        per_step = max(1, -(-(int(index[-1]) + 1) // HIST_STEPS))
+        n = int(index[-1]) // per_step + 1
+        c = np.bincount(index // per_step, weights=counts, minlength=n)
+        edges = np.arange(n + 1) * (per_step * width)
+        ax.stairs(np.maximum(c, HIST_FLOOR), edges, baseline=HIST_FLOOR, fill=True, color="tab:blue")
+        ax.set_yscale("log")
+        ax.set_ylim(bottom=HIST_FLOOR, top=max(2.0, 2.0 * float(c.max())))
+        ax.set_xlim(0.0, max(float(edges[-1]), 1.0))
+        ax.axvline(s["p99"], color="tab:red", ls="--", lw=1)
+        over = f", {h['over']} beyond {h['over_us']:.0f} us" if h["over"] else ""
+        ax.set_title(f"{name}: p50 {s['p50']:.2f}, p99 {s['p99']:.2f}, max {s['max']:.1f} us{over}", fontsize=9)
+    what = result["daq"] or "baseline (empty loop body)"
+    fig.suptitle(f"{what} at {result['rate_hz']:g} Hz, {result['wait']}, {result['samples']} periods, "
+                 f"{result['deadline_misses']} deadline misses", fontsize=10)
+    save(fig, "jitter_hist")
+    return save.files
+
+
+def plot_sweep(out_dir, result, fmt="png"):
+    """``sweep``: stage-2 RMS error and chattering of each controller against the injected jitter's
+    spread, from a sweep.json object (tools.jitter.sweep)."""
+    save = _Saver(_pyplot(), out_dir, fmt)
+    x = np.asarray(result["spreads_us"], dtype=float)
+    fig, ax = save.plt.subplots(1, 2, figsize=(11, 4))
+    for law in _sorted(result["controllers"]):
+        r = result["controllers"][law]
+        rms = np.asarray(r["stage2_rms_m"], dtype=float) * 1e3
+        ax[0].plot(x, rms, "o-", color=COLOURS.get(law), label=LABELS.get(law, law))
+        ax[0].plot(x, np.full_like(x, 2 * rms[0]), ":", color=COLOURS.get(law), lw=0.8)
+        ax[1].plot(x, r["chattering_v_per_s"], "o-", color=COLOURS.get(law), label=LABELS.get(law, law))
+    ax[0].set_yscale("log")
+    ax[0].set_ylabel("stage-2 RMS error [mm]  (dotted: 2x spread-0 value)")
+    ax[1].set_ylabel("chattering [V/s]")
+    what = {"both": "sampling instant and actuation delay", "sample": "sampling instant",
+            "delay": "actuation delay"}[result["jitter"]]
+    for a in ax:
+        a.set_xlabel("injected jitter spread [us]")
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    fig.suptitle(f"Case {result['case']} experiment under injected timing jitter of the {what} "
+                 f"({result['dist']}; dt = {result['dt_s'] * 1e3:g} ms, {result['duration_s']:g} s per run)",
+                 fontsize=10)
+    save(fig, "sweep")
     return save.files

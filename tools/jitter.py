@@ -8,8 +8,9 @@ Measure (real time):
 runs the proposed controller's control loop (the same ControlPeriod and executive as ``maglev run``)
 on the DAQ and writes ``jitter.json`` (rate_hz, samples, period_error_us {p50, p99, p999, max},
 compute_us {p50, p99, max}, io_us {p50, p99, max}, deadline_misses, rt_setup granted/refused, wait
-strategy, cpu_fraction = process CPU seconds per wall second) and ``jitter_hist.png`` (histograms of
-period error, compute time and I/O time, log counts).
+strategy, cpu_fraction = process CPU seconds per wall second, histograms_us: the three histograms'
+non-empty bins) and ``jitter_hist.png`` (those histograms, log counts; ``maglev plot DIR`` redraws
+it from jitter.json).
 
 Sweep (lockstep emulation, no real time):
 
@@ -21,6 +22,9 @@ the actuation delay (``--jitter both``, the default, or only one of them), and w
 ``sweep.png`` (stage-2 RMS error and chattering of each controller against the spread) and prints,
 per controller, the spread at which its stage-2 RMS doubles relative to spread 0 (linear
 interpolation between swept spreads), or that it does not within the swept range.
+
+Figures are written in each format of ``--format`` (png, svg, pdf), or not at all with
+``--no-figures``. On a terminal a progress bar on stderr follows the periods or the spreads.
 """
 from __future__ import annotations
 
@@ -34,8 +38,9 @@ from firmware_py.executive import SPIN
 from tools.cli import UsageError, dt_s, duration_s, seed
 from tools.estimators import parse_estimator_option
 from tools.metrics import SETTLE_S, onset, windows
-from tools.outputs import REFUSE, REMOVE, atomic_write_text, prepare_out_dir
-from tools.run import Session, add_loop_arguments, check_loop_args, estimator_arg
+from tools.outputs import REFUSE, REMOVE, atomic_write_text, chosen_formats, format_option, prepare_out_dir
+from tools.progress import LoopBar, bar
+from tools.run import Session, add_loop_arguments, check_loop_args, estimator_arg, histogram_doc
 from tools.rigfile import load_rig
 
 DEFAULT_SPREADS = "0,50,100,200,400"
@@ -59,6 +64,9 @@ def add_arguments(p):
                    help="sweep: perturb the sampling instant, the actuation delay or both (default both)")
     p.add_argument("--jitter-seed", type=seed, default=0, help="sweep: seed of the injected delays (default 0)")
     p.add_argument("--dt", type=dt_s, default=1e-3, help="sweep: control period, s (default 0.001)")
+    p.add_argument("--format", type=format_option(mat=False), metavar="FMT[,FMT]",
+                   help="figure formats: png, svg, pdf, comma-separated (default png)")
+    p.add_argument("--no-figures", action="store_true", help="write the JSON only")
     p.add_argument("--force", action="store_true",
                    help="replace an earlier measurement's outputs in --out (a sweep, being reproducible, "
                         "always replaces them)")
@@ -96,12 +104,14 @@ def measure(url, rate=1000.0, duration=10.0, wait=SPIN, overrun="skip", margin=2
             rt=True, priority=80, cpu=-1, estimator=None, prefetch=500e-6):
     """Run the proposed controller's loop in real time (url None: an empty loop, the baseline);
     returns (jitter dict, session)."""
+    progress = LoopBar(int(round(duration * rate)), "jitter")
+    progress = progress if progress.active else None
     if url is None:
-        s = _Baseline(rate, duration, wait, overrun, margin)
+        s = _Baseline(rate, duration, wait, overrun, margin, progress)
     else:
         s = Session(url, law=control.PROPOSED, case=1, rate=rate, wait=wait, overrun=overrun, margin=margin,
                     rig=rig, seed=seed, duration=duration, estimator=estimator,
-                    prefetch=prefetch)
+                    prefetch=prefetch, progress=progress)
     before = _proc_stat()
     s.run(rt=rt, priority=priority, cpu=cpu)
     t = s.timing()
@@ -120,6 +130,7 @@ def measure(url, rate=1000.0, duration=10.0, wait=SPIN, overrun="skip", margin=2
         "histogram_bin_us": t["histogram_bin_us"], "interrupted": t["interrupted"], "machine_load": load,
         "link": t.get("link", {}), "events": t.get("events", []),
         "estimator": getattr(s, "estimator", None),
+        "histograms_us": {key: histogram_doc(getattr(s.exe.stats, key)) for key in ("period_error", "compute", "io")},
     }
     return out, s
 
@@ -132,11 +143,13 @@ class _Idle:
 class _Baseline:
     """The executive with an empty body: the timing of this machine and of the loop alone."""
 
-    def __init__(self, rate, duration, wait, overrun, margin):
+    def __init__(self, rate, duration, wait, overrun, margin, progress=None):
         from firmware_py.executive import Executive, TimingStats
         self.dt = 1.0 / rate
         self.n = max(1, int(round(duration / self.dt)))
-        self.exe = Executive(_Idle(), self.dt, wait=wait, overrun=overrun, margin=margin, stats=TimingStats(self.dt))
+        self.progress = progress
+        self.exe = Executive(_Idle(), self.dt, wait=wait, overrun=overrun, margin=margin, stats=TimingStats(self.dt),
+                             slack=None if progress is None else progress.maybe, slack_guard=300e-6)
         self.error = None
         self.interrupted = False
         self.rt_setup = {}
@@ -149,6 +162,9 @@ class _Baseline:
             self.exe.run(self.n)
         except KeyboardInterrupt:
             self.interrupted = True
+        finally:
+            if self.progress is not None:
+                self.progress.done()
 
     def timing(self):
         d = self.exe.stats.as_dict()
@@ -156,46 +172,6 @@ class _Baseline:
                  spin_margin_us=self.exe.margin * 1e6, rt_setup=self.rt_setup,
                  interrupted=self.interrupted)
         return d
-
-
-def plot_histograms(path, session, title):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    st = session.exe.stats
-    fig, axes = plt.subplots(3, 1, figsize=(8, 8))
-    for ax, (name, h) in zip(axes, (("period error (start - deadline)", st.period_error),
-                                    ("compute time (body minus DAQ I/O)", st.compute),
-                                    ("DAQ I/O time (read + write)", st.io))):
-        if h.n == 0:
-            continue
-        edges, counts = h.edges_counts()
-        edges = np.asarray(edges) * 1e6
-        counts = np.asarray(counts)
-        nz = np.nonzero(counts)[0]
-        hi = edges[nz[-1]] + h.width * 1e6 if nz.size else edges[-1]
-        # Re-bin to about 200 bars across the occupied range, so the plot stays readable.
-        step = max(1, int(math.ceil((nz[-1] + 1 if nz.size else len(counts)) / 200)))
-        m = (len(counts) // step) * step
-        c2 = counts[:m].reshape(-1, step).sum(axis=1)
-        e2 = edges[:m:step]
-        ax.bar(e2, np.where(c2 > 0, c2, np.nan), width=step * h.width * 1e6, align="edge", color="tab:blue")
-        over = h.counts[h.nbins + 1]
-        ax.set_yscale("log")
-        ax.set_xlim(0, max(hi, 1.0))
-        ax.set_xlabel("us")
-        ax.set_ylabel("periods")
-        p99 = h.percentile(0.99) * 1e6
-        ax.set_title(f"{name}: p50 {h.percentile(0.5) * 1e6:.2f}, p99 {p99:.2f}, max {h.max * 1e6:.1f} us"
-                     + (f", {over} beyond {h.nbins * h.width * 1e6:.0f} us" if over else ""), fontsize=9)
-        ax.axvline(p99, color="tab:red", ls="--", lw=1)
-        ax.grid(alpha=0.3)
-    fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 # ------------------------------------------------------------------------------------------- sweep
@@ -248,42 +224,12 @@ def sweep(spreads, case=1, dist="uniform", which="both", duration=40.0, dt=1e-3,
             "seed": seed, "jitter_seed": jitter_seed, "controllers": res}
 
 
-def plot_sweep(path, result):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    colours = {"proposed": "tab:red", "nftsmc1": "tab:blue", "nftsmc2": "tab:green"}
-    labels = {"proposed": "Proposed", "nftsmc1": "NFTSMC1 (47)", "nftsmc2": "NFTSMC2 (48)"}
-    x = np.asarray(result["spreads_us"])
-    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
-    for law, r in result["controllers"].items():
-        rms = np.asarray(r["stage2_rms_m"], dtype=float) * 1e3
-        ax[0].plot(x, rms, "o-", color=colours.get(law), label=labels.get(law, law))
-        ax[0].plot(x, np.full_like(x, 2 * rms[0]), ":", color=colours.get(law), lw=0.8)
-        ax[1].plot(x, r["chattering_v_per_s"], "o-", color=colours.get(law), label=labels.get(law, law))
-    ax[0].set_yscale("log")
-    ax[0].set_ylabel("stage-2 RMS error [mm]  (dotted: 2x spread-0 value)")
-    ax[1].set_ylabel("chattering [V/s]")
-    what = {"both": "sampling instant and actuation delay", "sample": "sampling instant",
-            "delay": "actuation delay"}[result["jitter"]]
-    for a in ax:
-        a.set_xlabel("injected jitter spread [us]")
-        a.grid(alpha=0.3)
-        a.legend(fontsize=8)
-    fig.suptitle(f"Case {result['case']} experiment under injected timing jitter of the {what} "
-                 f"({result['dist']}; dt = {result['dt_s'] * 1e3:g} ms, {result['duration_s']:g} s per run)",
-                 fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
 # -------------------------------------------------------------------------------------------- main
 
 def check_args(args):
-    """Everything jitter can refuse before it starts (exit status 2); prepares --out."""
+    """Everything jitter can refuse before it starts (exit status 2); prepares --out. Returns the
+    figure formats."""
+    figures, _ = chosen_formats(args.format, args.no_figures)
     if args.sweep:
         parse_spreads(args.spreads)
         duration = 40.0 if args.duration is None else args.duration
@@ -293,10 +239,16 @@ def check_args(args):
                              "--duration (default 40)")
     # A sweep is a lockstep simulation, the same every time: its old outputs go. A measurement is not.
     prepare_out_dir(args.out, force=args.force, replace=REMOVE if args.sweep else REFUSE, who="maglev jitter")
+    return figures
+
+
+def _wrote(out, names):
+    paths = [str(out / n) for n in names]
+    return "wrote " + (", ".join(paths[:-1]) + " and " if len(paths) > 1 else "") + paths[-1]
 
 
 def main(args):
-    check_args(args)
+    figure_formats = check_args(args)
     out = Path(args.out)
     if args.sweep:
         spreads = parse_spreads(args.spreads)
@@ -305,23 +257,28 @@ def main(args):
             print(f"maglev jitter: sampling-instant delays beyond the period ({args.dt * 1e6:g} us) are clipped "
                   "to 0.999 dt; actuation delays may span periods (up to 100)", file=sys.stderr)
         rig = load_rig(args.rig)
-
-        def progress(spread, m):
-            parts = ", ".join(f"{law} {c['rms_error_m']['stage2'] * 1e6:.2f} um"
-                              for law, c in m["controllers"].items())
-            print(f"  spread {spread:g} us: stage-2 RMS {parts}", flush=True)
         print(f"maglev jitter --sweep: case {args.case}, spreads {', '.join(f'{s:g}' for s in spreads)} us "
               f"({args.dist}, {args.jitter})", flush=True)
-        result = sweep(spreads, case=args.case, dist=args.dist, which=args.jitter, duration=duration, dt=args.dt,
-                       seed=args.seed, jitter_seed=args.jitter_seed, rig=rig, progress=progress,
-                       estimators=parse_estimator_option(args.estimator, control.LAWS) if args.estimator else None)
+        with bar(len(spreads), "sweep", "spread") as spread_bar:
+            def progress(spread, m):
+                parts = ", ".join(f"{law} {c['rms_error_m']['stage2'] * 1e6:.2f} um"
+                                  for law, c in m["controllers"].items())
+                # through the bar, which clears itself from the terminal for the line
+                spread_bar.write(f"  spread {spread:g} us: stage-2 RMS {parts}", file=sys.stdout)
+                spread_bar.update()
+            result = sweep(spreads, case=args.case, dist=args.dist, which=args.jitter, duration=duration, dt=args.dt,
+                           seed=args.seed, jitter_seed=args.jitter_seed, rig=rig, progress=progress,
+                           estimators=parse_estimator_option(args.estimator, control.LAWS) if args.estimator else None)
         atomic_write_text(out / "sweep.json", json.dumps(result, indent=2) + "\n")
-        plot_sweep(out / "sweep.png", result)
+        written = ["sweep.json"]
+        if figure_formats:
+            from tools.figures import plot_sweep
+            written += [Path(f).name for f in plot_sweep(out, result, figure_formats)]
         for law, r in result["controllers"].items():
             d = r["stage2_rms_doubling_spread_us"]
             print(f"{law}: stage-2 RMS doubles at a spread of {d:.0f} us" if d is not None else
                   f"{law}: stage-2 RMS does not double within the swept range (0..{spreads[-1]:g} us)")
-        print(f"wrote {out / 'sweep.json'} and {out / 'sweep.png'}")
+        print(_wrote(out, written))
         return 0
 
     if args.baseline:
@@ -336,9 +293,10 @@ def main(args):
                         priority=args.priority, cpu=args.cpu, estimator=estimator_arg(args.estimator, control.PROPOSED),
                         prefetch=args.prefetch_us * 1e-6)
     atomic_write_text(out / "jitter.json", json.dumps(result, indent=2) + "\n")
-    plot_histograms(out / "jitter_hist.png", s,
-                    f"{args.daq} at {args.rate:g} Hz, {args.wait}, {result['samples']} periods, "
-                    f"{result['deadline_misses']} deadline misses")
+    written = ["jitter.json"]
+    if figure_formats:
+        from tools.figures import plot_jitter
+        written += [Path(f).name for f in plot_jitter(out, result, figure_formats)]
     pe = result["period_error_us"]
     cu = result["compute_us"]
     print(f"period error p50 {pe['p50']:.2f} p99 {pe['p99']:.2f} p99.9 {pe['p999']:.2f} max {pe['max']:.1f} us; "
@@ -350,5 +308,5 @@ def main(args):
     if s.interrupted:
         print("maglev jitter: interrupted; coil set to 0 V, partial results written", file=sys.stderr)
         return 130
-    print(f"wrote {out / 'jitter.json'} and {out / 'jitter_hist.png'}")
+    print(_wrote(out, written))
     return 0

@@ -9,6 +9,10 @@
 
 Every refusal is a tools.cli.UsageError (exit status 2) of one line naming the path; every write
 error is an OSError of one line naming the final file (never the temporary one).
+
+``--format`` is one rule for every command that draws: a comma-separated set of figure formats
+(png, svg, pdf: each figure is written in each) and, where the command writes one, ``mat`` (a MAT
+file, tools.matfile). The CSV logs are always written: they are what the run streams.
 """
 from __future__ import annotations
 
@@ -21,14 +25,17 @@ import tempfile
 from pathlib import Path
 
 from firmware_py.control import LAWS
-from tools.cli import UsageError
+from tools.cli import UsageError, require
+
+FIGURE_FORMATS = ("png", "svg", "pdf")
+MAT = "mat"
 
 # The files the project's commands write, by kind: what an earlier run may have left in a folder.
 KINDS = {
     "logs": tuple(f"{law}.csv" for law in LAWS) + tuple(f"log_{law}.csv" for law in LAWS),
     "metrics": ("metrics.json",),
     "timing": ("timing.json",),
-    "jitter": ("jitter.json", "jitter_hist.png", "sweep.json", "sweep.png"),
+    "jitter": ("jitter.json", "jitter_hist.*", "sweep.json", "sweep.*"),
     "figures": ("fig*.png", "fig*.svg", "fig*.pdf"),
     "mat": ("*.mat",),
     "runs": ("runs.csv",),
@@ -114,6 +121,41 @@ def prepare_out_file(path, option="--out"):
     return p
 
 
+def format_option(mat=True):
+    """The argparse type of --format: a tuple of the formats named, in the order of FIGURE_FORMATS
+    then mat. ``mat``: whether this command writes a MAT file. Asking for one without scipy is refused
+    here, at once, with the extra that installs it."""
+    import argparse
+
+    valid = FIGURE_FORMATS + ((MAT,) if mat else ())
+
+    def parse(text):
+        names = [n.strip().lower() for n in text.split(",")]
+        bad = [n for n in names if n not in valid]
+        if bad or not text.strip():
+            raise argparse.ArgumentTypeError(f"{text!r}: give one or more of {', '.join(valid)}, comma-separated "
+                                             "(e.g. svg,mat)")
+        if MAT in names:
+            try:
+                require("scipy", "mat")
+            except UsageError as exc:
+                raise argparse.ArgumentTypeError(str(exc)) from None
+        return tuple(f for f in valid if f in names)
+    return parse
+
+
+def chosen_formats(formats, no_figures):
+    """(figure formats, whether to write the MAT file) from --format (None: png) and --no-figures,
+    which contradict each other when --format names a figure format."""
+    if formats is None:
+        return (() if no_figures else FIGURE_FORMATS[:1]), False
+    figures = tuple(f for f in formats if f != MAT)
+    if no_figures and figures:
+        raise UsageError(f"--no-figures and --format {','.join(figures)}: choose one (--format mat alone writes "
+                         "no figures)")
+    return figures, MAT in formats
+
+
 @contextlib.contextmanager
 def atomic_open(path, mode="w", **kwargs):
     """A file that appears at ``path`` only once it is complete: written under a temporary name in the
@@ -183,6 +225,34 @@ def deferred_interrupt(signals=(signal.SIGINT, signal.SIGTERM), who="maglev"):
             signal.signal(sig, handler)
     if came:
         raise KeyboardInterrupt
+
+
+def software_provenance():
+    """The software half of a run's provenance: package version, git commit, command line, Python
+    and numpy versions."""
+    import platform
+    from importlib import metadata
+
+    import numpy
+
+    try:
+        version = metadata.version("maglev-ftdo")
+    except metadata.PackageNotFoundError:
+        version = None
+    return {"version": version, "commit": _git_commit(), "command": sys.argv,
+            "python": platform.python_version(), "numpy": numpy.__version__}
+
+
+def _git_commit():
+    """HEAD of the checkout the package runs from, or None (an installed wheel, no git)."""
+    import subprocess
+
+    try:
+        r = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent, capture_output=True,
+                           text=True, timeout=5)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return r.stdout.strip() or None if r.returncode == 0 else None
 
 
 def mem_available():

@@ -1,8 +1,15 @@
-"""``maglev plot DIR [--format png|svg|pdf]``: redraw the figures of a finished run from its files,
-without simulating again.
+"""``maglev plot DIR [--format FMT[,FMT]]``: redraw the figures of a finished run from its files,
+without running again, in any of the figure formats (png, svg, pdf), and with ``mat`` write the MAT
+file of a run that has CSV logs (tools.matfile).
 
-DIR is the --out folder of ``maglev experiment`` or ``maglev run`` (metrics.json and one ``<law>.csv``
-per controller: Figs 12-16) or of ``maglev robot`` (metrics.json and ``log_<law>.csv``: Figs 3-9).
+DIR is the --out folder of
+
+* ``maglev experiment`` or ``maglev run``: metrics.json and one ``<law>.csv`` per controller, Figs
+  12-16 (and experiment.mat or run.mat);
+* ``maglev robot``: metrics.json and ``log_<law>.csv``, Figs 3-9 (and robot.mat);
+* ``maglev jitter``: jitter.json, its histograms (jitter_hist); ``maglev jitter --sweep``: sweep.json,
+  its figure (sweep).
+
 The CSVs are read as written: one header line, then rows of numbers (``nan`` where a column has no
 value).
 """
@@ -16,6 +23,7 @@ import numpy as np
 from firmware_py.period import LOG_COLUMNS
 from tools import figures
 from tools.cli import UsageError
+from tools.outputs import FIGURE_FORMATS, MAT, format_option
 
 # tools.robot's log columns, in CSV order: name and width.
 ROBOT_FIELDS = (("t", 1), ("q", 3), ("qd", 3), ("qr", 3), ("qrd", 3), ("p", 3), ("p_ref", 3), ("e", 3),
@@ -24,7 +32,8 @@ ROBOT_FIELDS = (("t", 1), ("q", 3), ("qd", 3), ("qr", 3), ("qrd", 3), ("p", 3), 
 
 def add_arguments(p):
     p.add_argument("dir", metavar="DIR", help="the output folder of a finished run")
-    p.add_argument("--format", choices=figures.FORMATS, default="png", help="figure format (default png)")
+    p.add_argument("--format", type=format_option(), default=FIGURE_FORMATS[:1], metavar="FMT[,FMT]",
+                   help="png, svg, pdf (figures) and mat (the run's MAT file), comma-separated (default png)")
 
 
 def read_csv(path: Path, ncol: int) -> np.ndarray:
@@ -45,17 +54,33 @@ def robot_log(a: np.ndarray) -> dict:
     return out
 
 
+def _json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise UsageError(f"{path}: cannot read it ({exc})") from None
+
+
 def redraw(folder, fmt="png") -> list:
-    """The figures of the run in ``folder``; returns the paths written."""
+    """The figures of the run in ``folder`` in each format of ``fmt`` (a name or a sequence; ``mat``
+    among them writes the MAT file too); returns the paths written."""
     folder = Path(folder)
+    fmts = (fmt,) if isinstance(fmt, str) else tuple(fmt)
+    figure_formats = tuple(f for f in fmts if f != MAT)
     mpath = folder / "metrics.json"
     if not mpath.is_file():
-        raise UsageError(f"{folder}: no metrics.json here; give the --out folder of a finished maglev "
-                         "experiment, run or robot")
+        timing = [name for name in ("jitter.json", "sweep.json") if (folder / name).is_file()]
+        if not timing:
+            raise UsageError(f"{folder}: no metrics.json, jitter.json or sweep.json here; give the --out folder "
+                             "of a finished maglev experiment, run, robot or jitter")
+        if MAT in fmts:
+            raise UsageError(f"{folder}: a jitter measurement has no logs for a MAT file; drop mat from --format")
+        draw = {"jitter.json": figures.plot_jitter, "sweep.json": figures.plot_sweep}
+        return [f for name in timing for f in draw[name](folder, _json(folder / name), figure_formats)]
+    metrics = _json(mpath)
     try:
-        metrics = json.loads(mpath.read_text())
         laws = list(metrics["controllers"])
-    except (ValueError, KeyError, TypeError) as exc:
+    except (KeyError, TypeError) as exc:
         raise UsageError(f"{mpath}: not a metrics.json of this project ({exc})") from None
     robot = "elbow" in metrics
     logs = {}
@@ -64,17 +89,38 @@ def redraw(folder, fmt="png") -> list:
         if not path.is_file():
             raise UsageError(f"{folder}: metrics.json lists {law} but {path.name} is missing")
         if robot:
-            logs[law] = robot_log(read_csv(path, sum(w for _, w in ROBOT_FIELDS)))
+            logs[law] = read_csv(path, sum(w for _, w in ROBOT_FIELDS))
         else:
             logs[law] = read_csv(path, len(LOG_COLUMNS))
     if not logs:
         raise UsageError(f"{mpath}: lists no controller; nothing to draw")
+    files = []
+    if MAT in fmts:
+        files.append(write_mat(folder, logs, metrics, robot))
+    if not figure_formats:
+        return files
     if robot:
-        return figures.plot_robot(folder, logs, fmt, window_start=metrics.get("window_start_s", 1.0))
-    return figures.plot_experiment(folder, logs, metrics, metrics.get("case"), fmt)
+        return files + figures.plot_robot(folder, {law: robot_log(a) for law, a in logs.items()}, figure_formats,
+                                          window_start=metrics.get("window_start_s", 1.0))
+    return files + figures.plot_experiment(folder, logs, metrics, metrics.get("case"), figure_formats)
+
+
+def write_mat(folder: Path, logs: dict, metrics: dict, robot: bool) -> str:
+    """The MAT file the run would have written with --format mat, from its CSVs and metrics.json."""
+    from tools.matfile import write_mat as write
+
+    if robot:
+        from tools.robot import COLUMNS
+        path = folder / "robot.mat"
+        write(path, {law: dict(zip(COLUMNS, a.T)) for law, a in logs.items()}, metrics)
+    else:
+        from tools.experiment import write_log_mat
+        path = folder / ("run.mat" if metrics.get("realtime") else "experiment.mat")
+        write_log_mat(path, logs, metrics)
+    return str(path)
 
 
 def main(args):
     files = redraw(args.dir, args.format)
-    print(f"wrote {len(files)} figures in {args.dir}: {', '.join(Path(f).name for f in files)}")
+    print(f"wrote {len(files)} files in {args.dir}: {', '.join(Path(f).name for f in files)}")
     return 0

@@ -5,7 +5,8 @@
 
 The loop body is firmware_py.period.ControlPeriod, the object the lockstep experiment runs, here on
 absolute deadlines (firmware_py.executive). The outputs in --out are those of ``maglev experiment``
-for one controller (``<law>.csv``, ``metrics.json``, the figures) plus ``timing.json`` (period error,
+for one controller (``<law>.csv``, ``metrics.json``, the figures in each --format, ``run.mat`` with
+--format mat, read from the CSV after the run) plus ``timing.json`` (period error,
 compute and I/O time percentiles, deadline misses, the link's late samples, the rig's events,
 real-time set-up granted/refused, CPU share). A progress line (time, tracking error, voltage,
 misses) goes to stderr a few times per second, from the executive's slack (outside the timed part).
@@ -49,7 +50,7 @@ from tools.estimators import DEFAULT_ESTIMATORS, parse_estimator_option
 from tools.gains import load_gains
 from tools.logstream import LogStream
 from tools.metrics import metrics_from_csv, read_csv_decimated
-from tools.outputs import REFUSE, atomic_write_text, deferred_interrupt, prepare_out_dir
+from tools.outputs import REFUSE, atomic_write_text, chosen_formats, deferred_interrupt, format_option, prepare_out_dir
 from tools.rigfile import load_rig
 
 POLL_EVERY = 100           # slots between two looks at the log writer's health, in the slack
@@ -90,7 +91,8 @@ def add_arguments(p):
     p.add_argument("--case", type=int, choices=(1, 2), default=1, help="reference (43) or (45); sim:// also its disturbance")
     p.add_argument("--duration", type=run_seconds, help="seconds to run, any length: the log streams (default: until Ctrl-C)")
     p.add_argument("--gains", help="TOML file with [proposed] / [nftsmc1] / [nftsmc2] tables overriding Table 2")
-    p.add_argument("--format", choices=("png", "svg", "pdf"), default="png", help="figure format (default png)")
+    p.add_argument("--format", type=format_option(), metavar="FMT[,FMT]",
+                   help="png, svg, pdf (figures) and mat (run.mat), comma-separated (default png)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--force", action="store_true", help="replace the outputs an earlier run left in --out")
 
@@ -265,13 +267,17 @@ class Session:
                  events=self.events(), estimator=self.estimator, prefetch_us=self.prefetch * 1e6)
         if self.log_stats is not None:
             d.update(log_rows_written=self.log_stats["rows_written"], log_rows_lost=self.log_stats["rows_lost"])
-        # The I/O time's histogram itself (non-empty bins), where a link's lateness shows its shape.
-        io = self.exe.stats.io
-        edges, counts = io.edges_counts()
-        d["io_histogram_us"] = {"bin_us": io.width * 1e6, "over_us": (io.lo + io.nbins * io.width) * 1e6,
-                                "over": io.counts[io.nbins + 1],
-                                "bins": [[round(e * 1e6, 3), c] for e, c in zip(edges, counts) if c]}
+        # The I/O time's histogram itself, where a link's lateness shows its shape.
+        d["io_histogram_us"] = histogram_doc(self.exe.stats.io)
         return d
+
+
+def histogram_doc(h):
+    """A firmware_py.executive.Histogram of seconds as JSON, in us: bin width, the non-empty bins as
+    [lower edge, count], and the count beyond the last bin."""
+    edges, counts = h.edges_counts()
+    return {"bin_us": h.width * 1e6, "over_us": (h.lo + h.nbins * h.width) * 1e6, "over": h.counts[h.nbins + 1],
+            "bins": [[round(e * 1e6, 3), c] for e, c in zip(edges, counts) if c]}
 
 
 class Progress:
@@ -310,9 +316,10 @@ class Progress:
             self.stream.flush()
 
 
-def write_run_outputs(out, session, case, figures=True, gains=None, fmt="png"):
-    """timing.json, metrics.json (from the streamed CSV, in chunks) and the figures; the CSV is
-    already on disk. metrics.json goes last."""
+def write_run_outputs(out, session, case, figures=True, gains=None, fmt="png", mat=False):
+    """timing.json, metrics.json (from the streamed CSV, in chunks), run.mat (``mat``) and the figures
+    in each ``fmt``; the CSV is already on disk. metrics.json goes last: a log too long for a MAT
+    file is an OSError after it."""
     from tools import experiment
 
     out = Path(out)
@@ -344,12 +351,30 @@ def write_run_outputs(out, session, case, figures=True, gains=None, fmt="png"):
         if not session.has_truth:
             log[:, 1] = log[:, 2]
         plot_experiment(out, {law: log}, metrics, case, fmt)
+    too_long = None
+    if mat:
+        from tools.matfile import MAX_BYTES
+        if rows * NCOL * 8 > MAX_BYTES:
+            too_long = (f"cannot write {out / 'run.mat'}: {rows} rows exceed what a MAT file's variable holds "
+                        f"({MAX_BYTES >> 30} GiB); {Path(csv).name} has them all")
+        else:
+            import numpy as np
+
+            from tools.experiment import write_log_mat
+            from tools.metrics import read_csv_chunks
+            write_log_mat(out / "run.mat", {law: np.concatenate(list(read_csv_chunks(csv)))}, metrics)
     atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    if too_long:
+        raise OSError(too_long)
     return metrics
 
 
 def main(args):
     check_loop_args(args)
+    figure_formats, mat = chosen_formats(args.format, args.no_figures)
+    if mat and args.duration:
+        from tools.matfile import check_fits
+        check_fits(int(round(args.duration * args.rate)), NCOL, f"--duration {args.duration:g} s at {args.rate:g} Hz")
     gains = load_gains(args.gains)
     rig = load_rig(args.rig)
     estimator = estimator_arg(args.estimator, args.controller)
@@ -365,8 +390,8 @@ def main(args):
     s.run(rt=not args.no_rt, priority=args.priority, cpu=args.cpu)
     try:
         with deferred_interrupt(who="maglev run"):
-            metrics = write_run_outputs(out, s, args.case, figures=not args.no_figures, gains=gains,
-                                        fmt=args.format)
+            metrics = write_run_outputs(out, s, args.case, figures=bool(figure_formats), gains=gains,
+                                        fmt=figure_formats, mat=mat)
     except OSError as exc:
         if s.error is None:
             raise
