@@ -111,6 +111,14 @@ case("estimators-seed-negative", "estimators", "scan", "--seeds", "-1")
 case("plot-not-a-folder", "plot", "{file}")
 case("plot-no-metrics", "plot", "{out}")
 case("hil-soak-unknown-link", "hil", "soak", "--links", "usb", "--out", "{out}")
+# --format: figure formats and mat, one rule for every command that draws
+for cmd, base, extra in (("experiment", EXP, []), ("run", RUN, SIM), ("jitter", JIT, SIM), ("robot", ROBOT, [])):
+    case(f"{cmd}-format-unknown", *base, *extra, "--format", "png,jpg", "--out", "{out}")
+    case(f"{cmd}-format-empty", *base, *extra, "--format", "", "--out", "{out}")
+    case(f"{cmd}-no-figures-with-a-figure-format", *base, *extra, "--no-figures", "--format", "svg", "--out", "{out}")
+case("jitter-format-mat", "jitter", "--no-rt", *SHORT, *SIM, "--format", "mat", "--out", "{out}")
+case("run-format-mat-too-long", "run", "--no-rt", *SIM, "--format", "mat", "--duration", "1e5", "--out", "{out}")
+case("plot-format-unknown", "plot", "{out}", "--format", "tiff")
 
 
 @pytest.fixture(scope="module")
