@@ -107,12 +107,10 @@ def redraw(folder, fmt="png") -> list:
 
 def write_mat(folder: Path, logs: dict, metrics: dict, robot: bool) -> str:
     """The MAT file the run would have written with --format mat, from its CSVs and metrics.json."""
-    from tools.matfile import write_mat as write
-
     if robot:
-        from tools.robot import COLUMNS
+        from tools.robot import write_mat as write_robot_mat
         path = folder / "robot.mat"
-        write(path, {law: dict(zip(COLUMNS, a.T)) for law, a in logs.items()}, metrics)
+        write_robot_mat(path, {law: robot_log(a) for law, a in logs.items()}, metrics)
     else:
         from tools.experiment import write_log_mat
         path = folder / ("run.mat" if metrics.get("realtime") else "experiment.mat")

@@ -9,6 +9,10 @@ import sys
 
 from tqdm import tqdm
 
+# No monitor thread: it wakes every 10 s and would take the GIL (and allocate) inside a real-time
+# loop's process; the bars here are updated often enough not to need it.
+tqdm.monitor_interval = 0
+
 
 def bar(total, desc, unit="it"):
     return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, disable=None, leave=False, dynamic_ncols=True)

@@ -85,3 +85,14 @@ def test_bench_bar_reaches_its_total(monkeypatch):
     (b,) = CountingBar.made
     assert b.n == b.total == 2 * 3 + 1 + bench.REALTIME_RUNS and b.closed
     assert res["experiment_runs"] == bench.REALTIME_RUNS
+
+
+def test_a_bar_starts_no_thread(monkeypatch):
+    import threading
+    monkeypatch.setattr(sys, "stderr", Terminal())
+    before = set(threading.enumerate())
+    b = progress.bar(10, "x")
+    assert not b.disable
+    b.update(10)
+    b.close()
+    assert set(threading.enumerate()) == before
