@@ -214,7 +214,7 @@ def write_mat(path, logs: dict, result: dict) -> None:
 
 
 def main(args) -> int:
-    pinocchio = require("pinocchio", "maglev robot")
+    pinocchio = require("pinocchio", "the arm simulation")
     from hil.arm import ArmModel, ArmParams
 
     _check_args(args)
