@@ -129,6 +129,14 @@ case("firmware-bundle-dt-huge", "firmware", "bundle", "--target", "unix", "--dt"
 case("firmware-bundle-gains-key", "firmware", "bundle", "--target", "unix", "--gains", "{gains:key}", "--out", "{out}")
 for what, path in OUT_CASES:
     case(f"firmware-bundle-out-{what}", "firmware", "bundle", "--target", "unix", "--out", path)
+# --format: figure formats and mat, one rule for every command that draws
+for cmd, base, extra in (("experiment", EXP, []), ("run", RUN, SIM), ("jitter", JIT, SIM), ("robot", ROBOT, [])):
+    case(f"{cmd}-format-unknown", *base, *extra, "--format", "png,jpg", "--out", "{out}")
+    case(f"{cmd}-format-empty", *base, *extra, "--format", "", "--out", "{out}")
+    case(f"{cmd}-no-figures-with-a-figure-format", *base, *extra, "--no-figures", "--format", "svg", "--out", "{out}")
+case("jitter-format-mat", "jitter", "--no-rt", *SHORT, *SIM, "--format", "mat", "--out", "{out}")
+case("run-format-mat-too-long", "run", "--no-rt", *SIM, "--format", "mat", "--duration", "1e5", "--out", "{out}")
+case("plot-format-unknown", "plot", "{out}", "--format", "tiff")
 
 
 @pytest.fixture(scope="module")
