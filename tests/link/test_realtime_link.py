@@ -39,7 +39,9 @@ def test_a_second_opener_is_refused_because_the_rig_is_in_use(served, kind):
             drivers.open_daq(emu.url + "?silence=1")
         first.read_ai(0)                         # the running controller is untouched
         first.write_ao(0, 1.0)
-        assert emu.emu.counts["busy_refused"] == 0 and emu.emu.k > 0
+        # the plant runs on in the emulator's thread, which a loaded machine may not have scheduled yet
+        _poll_until(first, lambda: emu.emu.k > 0, "the plant to advance")
+        assert emu.emu.counts["busy_refused"] == 0
     with drivers.open_daq(emu.url + "?silence=1") as again:   # released on close: the next one may
         again.read_ai(0)
 
