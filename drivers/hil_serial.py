@@ -1,6 +1,9 @@
 """``hil-serial:<pyserial port or URL>``: the emulated rig in another process, over framed serial.
 
     hil-serial:/dev/pts/5?timeout=0.1&truth=1&reset=1
+    hil-serial:/dev/ttyUSB0?baud=115200      a USB-serial adapter at 115200 bit/s
+
+The byte-level protocol (frames, COBS, CRC-32, the state machine) is docs/protocol.md.
 
 The emulator (``maglev hil serve --link serial``) prints the URL to open. Options (besides the common
 ones of drivers.base):
@@ -22,7 +25,11 @@ ones of drivers.base):
     truth=0|1       ask for the truth message after each sample (default 1; truth() then returns None)
     reset=0|1       reset the emulated rig when opening (default 1): every open starts at t = 0
     seed=N, case=N  reset with this seed / select this disturbance case when opening
-    baudrate=N      of a real serial port (default 1000000; a pty ignores it)
+    baud=N          bits per second of a real serial port, a positive integer (default 1000000, the
+                    emulator's default; a pty ignores it). Both ends of a real line must agree, so give
+                    ``maglev hil serve --port ... --baud N`` the same N. The earlier name ``baudrate``
+                    is not an alias: like every unknown option it is refused, and the message lists
+                    ``baud``.
 
 Lockstep (the emulator's default mode): write_ao on the coil channel sends the command and waits for
 the next period's sample; read_ai returns the held sample (an AI channel or range not yet in the
@@ -66,6 +73,16 @@ def _flag(text: str) -> bool:
     if text in ("0", "false", "no", "off"):
         return False
     raise ValueError("expected 0 or 1")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        x = int(text)
+    except ValueError:
+        x = 0
+    if x < 1:
+        raise ValueError("must be a positive integer")
+    return x
 
 
 def _positive(text: str) -> float:
@@ -424,20 +441,20 @@ class HilSerialDAQ(LinkDAQ):
     adapter, socket://host:port, ..."""
 
     scheme = "hil-serial"
-    url_options = {**LINK_OPTIONS, "baudrate": int}
+    url_options = {**LINK_OPTIONS, "baud": _positive_int}
 
     def __init__(self, target: str, *, timeout: float | None = None, open_timeout: float = 2.0,
                  silence: float | None = None, truth: bool = True, reset: bool = True, seed: int | None = None,
-                 case: int | None = None, baudrate: int = 1_000_000, **common):
+                 case: int | None = None, baud: int = wire.DEFAULT_BAUD, **common):
         import serial
 
         if not target:
             raise DaqValueError("hil-serial: needs a port, e.g. hil-serial:/dev/pts/5 (the emulator prints it)")
         self.link_name = f"hil-serial:{target}"
-        if not (isinstance(baudrate, int) and baudrate > 0):
-            raise DaqValueError(f"{self.link_name}: baudrate must be a positive integer, got {baudrate!r}")
+        if not (isinstance(baud, int) and not isinstance(baud, bool) and baud > 0):
+            raise DaqValueError(f"{self.link_name}: baud must be a positive integer, got {baud!r}")
         try:
-            self._ser = serial.serial_for_url(target, baudrate=baudrate, timeout=0, write_timeout=1.0)
+            self._ser = serial.serial_for_url(target, baudrate=baud, timeout=0, write_timeout=1.0)
         except (serial.SerialException, ValueError) as exc:
             if getattr(exc, "errno", None) == errno.EBUSY:
                 raise DaqBusyError(f"{self.link_name}: the rig is in use: another controller has this port "

@@ -1,12 +1,27 @@
-"""The HIL messages on CAN: hil/maglev.dbc encoded and decoded with cantools.
+"""The HIL messages on CAN: hil/maglev.dbc, their one definition, and the codec both sides use.
 
 CAN frames carry 8 bytes, so a message may take several frames: a Sample is one HIL_Sample frame per
 AI channel (Last = 1 on the final one) and a Truth is the six HIL_Truth_* frames (one float64 each)
-that follow the Sample of their period, in DBC order. The bus has its own CRC; what reaches us is
-checked for identifier, length, direction, field ranges and sequence (8-bit Seq per sender).
+that follow the Sample of their period, in DBC order. A Control is one HIL_Control frame whose Op
+multiplexes its argument signals: the argument signals sit at their DBC positions above Op, so bits
+16..63 of the frame are the serial link's Control.arg and both links carry the same integer. The
+bus has its own CRC; what reaches us is checked for identifier, length, direction, field ranges and
+sequence (8-bit Seq per sender).
+
+Speed: cantools' encode and decode take 2-3 us a frame (a truth's six, 7.5 us to encode and 16 to
+decode), which the realtime round trip pays on both sides. The codec here packs and unpacks each
+frame as one little-endian integer, with the start bit, width and sign of every signal read from
+the DBC when it is loaded (so the DBC stays the only place they are written); tests hold every frame
+bit-exact against cantools' own encode and decode of the same file.
+
+bus_load() is the DBC's worst-case bit count of one control period (tables in docs/protocol.md);
+open_bus() opens a python-can bus for either side, with udp_multicast's group isolation.
 """
 from __future__ import annotations
 
+import socket
+import struct
+import sys
 from pathlib import Path
 
 import cantools
@@ -26,27 +41,144 @@ TRUTH_SIGNALS = ("T", "H", "HDot", "DeltaTrue", "UApplied", "D")
 TO_EMULATOR_IDS = frozenset((ID_COMMAND, ID_CONTROL))
 TO_CONTROLLER_IDS = frozenset((ID_STATUS, ID_SAMPLE) + ID_TRUTH)
 
+# HIL_Status's 1-bit signals and the Status.flags bit each one carries.
+FLAG_SIGNALS = (("Watchdog", wire.FLAG_WATCHDOG), ("SensorFrozen", wire.FLAG_FROZEN),
+                ("Running", wire.FLAG_RUNNING), ("Realtime", wire.FLAG_REALTIME),
+                ("PeerErrors", wire.FLAG_PEER_ERRORS), ("Busy", wire.FLAG_BUSY))
+_COMMAND_SIGNALS = ("Seq", "AoChannel", "AoRange", "AoCode")
+_SAMPLE_SIGNALS = ("Seq", "Period", "AiChannel", "AiRange", "Last", "AiCode")
+_STATUS_SIGNALS = ("Seq", *(name for name, _ in FLAG_SIGNALS), "CoilV", "RxBad", "SeqGaps", "WatchdogTrips")
+
+_F64 = struct.Struct("<d")
+
 _db = None
 
 
 def database():
-    """The DBC, loaded once (cantools' parse takes milliseconds)."""
+    """The DBC, loaded once and strictly (cantools' parse takes milliseconds)."""
     global _db
     if _db is None:
-        _db = cantools.database.load_file(str(DBC_PATH))
+        _db = cantools.database.load_file(str(DBC_PATH), strict=True)
     return _db
+
+
+class _Fields:
+    """Integer signals of one DBC message, in a fixed order, packed into and unpacked from its frame
+    read as one little-endian integer. Values are raw (scale 1, offset 0: CoilV is scaled by the caller)."""
+
+    __slots__ = ("length", "_f", "_mask")
+
+    def __init__(self, message, names):
+        fields = []
+        mask = 0
+        for name in names:
+            s = message.get_signal_by_name(name)
+            if s.byte_order != "little_endian" or s.is_float:
+                raise ValueError(f"{DBC_PATH.name}: {message.name}.{name} is not a little-endian integer signal")
+            m = (1 << s.length) - 1
+            fields.append((s.start, m, 1 << (s.length - 1) if s.is_signed else 0))
+            mask |= m << s.start
+        self.length = message.length
+        self._f = tuple(fields)
+        self._mask = mask
+
+    def pack(self, values) -> bytes:
+        raw = 0
+        for (start, m, _), v in zip(self._f, values):
+            raw |= (v & m) << start
+        return raw.to_bytes(self.length, "little")
+
+    def unpack(self, data) -> list:
+        raw = int.from_bytes(data, "little")
+        out = []
+        for start, m, sign in self._f:
+            v = raw >> start & m
+            if v & sign:
+                v -= m + 1
+            out.append(v)
+        return out
+
+
+class _ControlFields:
+    """HIL_Control: Seq and the multiplexer Op, then the argument signals of that Op (none for some)."""
+
+    def __init__(self, message):
+        self.length = message.length
+        self.head = _Fields(message, ("Seq", "Op"))
+        op = message.get_signal_by_name("Op")
+        self.arg_start = op.start + op.length
+        self.args = {}      # op -> (mask of its argument bits, relative to arg_start; their _Fields)
+        for node in message.signal_tree:
+            if isinstance(node, dict) and "Op" in node:
+                for op_id, names in node["Op"].items():
+                    f = _Fields(message, names)
+                    self.args[op_id] = (f._mask >> self.arg_start, f)
+        missing = set(wire.CONTROL_OPS) - set(self.args)
+        if missing:
+            raise ValueError(f"{DBC_PATH.name}: HIL_Control has no multiplexed entry for Op {sorted(missing)}")
+
+    def pack(self, seq: int, op: int, arg: int) -> bytes:
+        mask = self.args[op][0]
+        raw = (seq & 0xFF) | (op & 0xFF) << 8 | (arg & mask) << self.arg_start
+        return raw.to_bytes(self.length, "little")
+
+    def unpack(self, data):
+        """(seq, op, arg), or None for an Op the DBC does not define."""
+        seq, op = self.head.unpack(data)
+        entry = self.args.get(op)
+        if entry is None:
+            return None
+        f = entry[1]
+        arg = 0
+        for (start, _, _), v in zip(f._f, f.unpack(data)):
+            arg += v << (start - self.arg_start)
+        return seq, op, arg
+
+
+def _float_frame(message, name) -> None:
+    (s,) = message.signals
+    if not (s.name == name and s.is_float and s.length == 64 and s.start == 0 and s.byte_order == "little_endian"
+            and message.length == 8):
+        raise ValueError(f"{DBC_PATH.name}: {message.name} must be one little-endian float64 {name}")
+
+
+class _Codec:
+    """The DBC's layouts, built once: what CanEncoder and CanDecoder share."""
+
+    def __init__(self):
+        db = database()
+        get = db.get_message_by_frame_id
+        self.command = _Fields(get(ID_COMMAND), _COMMAND_SIGNALS)
+        self.control = _ControlFields(get(ID_CONTROL))
+        self.sample = _Fields(get(ID_SAMPLE), _SAMPLE_SIGNALS)
+        status = get(ID_STATUS)
+        self.status = _Fields(status, _STATUS_SIGNALS)
+        self.coil_scale = status.get_signal_by_name("CoilV").scale
+        for i, name in zip(ID_TRUTH, TRUTH_SIGNALS):
+            _float_frame(get(i), name)
+        self.lengths = {m.frame_id: m.length for m in db.messages}
+
+
+_codec = None
+
+
+def codec() -> _Codec:
+    global _codec
+    if _codec is None:
+        _codec = _Codec()
+    return _codec
 
 
 class CanEncoder:
     """Messages -> [(arbitration_id, data)], stamping the sender's 8-bit Seq per frame that has one."""
 
     def __init__(self):
-        db = database()
-        self._cmd = db.get_message_by_frame_id(ID_COMMAND)
-        self._ctl = db.get_message_by_frame_id(ID_CONTROL)
-        self._sample = db.get_message_by_frame_id(ID_SAMPLE)
-        self._status = db.get_message_by_frame_id(ID_STATUS)
-        self._truth = tuple(db.get_message_by_frame_id(i) for i in ID_TRUTH)
+        c = codec()
+        self._cmd = c.command.pack
+        self._ctl = c.control.pack
+        self._sample = c.sample.pack
+        self._status = c.status.pack
+        self._coil_scale = c.coil_scale
         self.seq = 0
 
     def _next(self) -> int:
@@ -54,36 +186,31 @@ class CanEncoder:
         self.seq = (s + 1) & 0xFF
         return s
 
-    # The integer messages have scale 1 and offset 0, so they are encoded raw, and not range-checked
-    # by cantools (strict=False): the values come from the wire.check-ed messages or the board's
-    # own limits, and strict checking costs more than the rest of an emulator period.
+    # Values are not range-checked here: they come from wire.check-ed messages or the board's own
+    # limits. A field too wide for its signal is cut to the signal's bits, as a CAN controller would.
     def command(self, channel: int, code: int, range_index: int) -> list:
-        return [(ID_COMMAND, self._cmd.encode(
-            {"Seq": self._next(), "Channel": channel, "Range": range_index, "Code": code},
-            scaling=False, strict=False))]
+        return [(ID_COMMAND, self._cmd((self._next(), channel, range_index, code)))]
 
     def control(self, op: int, arg: int) -> list:
-        return [(ID_CONTROL, self._ctl.encode({"Seq": self._next(), "Op": op, "Arg": arg}, scaling=False,
-                                              strict=False))]
+        """An Op without argument signals (start, stop, status, release) sends no argument."""
+        return [(ID_CONTROL, self._ctl(self._next(), op, arg))]
 
     def sample(self, period: int, codes) -> list:
-        enc = self._sample.encode
+        pack = self._sample
         last = len(codes) - 1
-        return [(ID_SAMPLE, enc({"Seq": self._next(), "Period": period & 0xFFFFFFFF, "Channel": ch,
-                                 "Range": rng, "Last": int(i == last), "Code": code}, scaling=False,
-                                strict=False))
+        return [(ID_SAMPLE, pack((self._next(), period, ch, rng, i == last, code)))
                 for i, (ch, rng, code) in enumerate(codes)]
 
     def truth(self, values) -> list:
         """values: (t, h, h_dot, delta_true, u_applied, d), float64 each, bit-exact."""
-        return [(m.frame_id, m.encode({name: v}, scaling=False, strict=False))
-                for m, name, v in zip(self._truth, TRUTH_SIGNALS, values)]
+        pack = _F64.pack
+        return [(i, pack(v)) for i, v in zip(ID_TRUTH, values)]
 
     def status(self, flags: int, coil_v: float, rx_bad: int, seq_gaps: int, watchdog_trips: int) -> list:
-        coil = min(max(round(coil_v, 3), 0.0), 65.535)
-        return [(ID_STATUS, self._status.encode(
-            {"Seq": self._next(), "Flags": flags & 0xFF, "CoilV": coil, "RxBad": min(rx_bad, 0xFFFF),
-             "SeqGaps": min(seq_gaps, 0xFF), "WatchdogTrips": min(watchdog_trips, 0xFF)}))]
+        coil = min(max(round(coil_v / self._coil_scale), 0), 0xFFFF)
+        bits = [bool(flags & bit) for _, bit in FLAG_SIGNALS]
+        return [(ID_STATUS, self._status((self._next(), *bits, coil, min(rx_bad, 0xFFFF), min(seq_gaps, 0xFF),
+                                          min(watchdog_trips, 0xFF))))]
 
     def encode(self, msg) -> list:
         """Any wire message (its seq is ignored: CAN numbers frames, not messages)."""
@@ -110,10 +237,15 @@ class CanDecoder:
     """
 
     def __init__(self, accept_ids=TO_CONTROLLER_IDS):
-        db = database()
+        c = codec()
         self.accept = frozenset(accept_ids)
         self.stats = wire.new_stats()
-        self._msgs = {i: db.get_message_by_frame_id(i) for i in self.accept}
+        self._len = {i: c.lengths[i] for i in self.accept}
+        self._cmd = c.command.unpack
+        self._ctl = c.control.unpack
+        self._sample_unpack = c.sample.unpack
+        self._status = c.status.unpack
+        self._coil_scale = c.coil_scale
         self._last_seq = None
         self._codes = []          # channels of the Sample being assembled
         self._period = None       # its period
@@ -138,29 +270,34 @@ class CanDecoder:
         if is_error or is_remote or is_extended:
             st["framing_errors"] += 1
             return None
-        m = self._msgs.get(arb_id)
-        if m is None:
+        n = self._len.get(arb_id)
+        if n is None:
             st["unknown_type"] += 1
             return None
-        if len(data) != m.length:
+        if len(data) != n:
             st["short_frames"] += 1
             return None
-        try:
-            v = m.decode(bytes(data), decode_choices=False, scaling=False)
-        except Exception:  # cantools raises its own DecodeError and ValueError on malformed data
-            st["bad_payload"] += 1
-            return None
         if arb_id == ID_SAMPLE:
-            return self._sample(v)
+            return self._sample(data)
         if arb_id in ID_TRUTH:
-            return self._truth_frame(arb_id, v)
+            return self._truth_frame(arb_id, data)
         if arb_id == ID_COMMAND:
-            msg = Command(v["Seq"], v["Channel"], v["Code"], v["Range"])
+            seq, ch, rng, code = self._cmd(data)
+            msg = Command(seq, ch, code, rng)
         elif arb_id == ID_CONTROL:
-            msg = Control(v["Seq"], v["Op"], v["Arg"])
+            v = self._ctl(data)
+            if v is None:
+                st["bad_payload"] += 1
+                return None
+            msg = Control(*v)
         else:  # ID_STATUS
-            msg = Status(v["Seq"], -1, v["Flags"], v["CoilV"] * 0.001, -1, v["RxBad"], v["SeqGaps"],
-                         v["WatchdogTrips"])
+            seq, *v = self._status(data)
+            flags = 0
+            for (_, bit), on in zip(FLAG_SIGNALS, v):
+                if on:
+                    flags |= bit
+            coil, rx_bad, gaps, trips = v[len(FLAG_SIGNALS):]
+            msg = Status(seq, -1, flags, coil * self._coil_scale, -1, rx_bad, gaps, trips)
         if wire.check(msg) is not None:
             st["bad_payload"] += 1
             return None
@@ -168,32 +305,31 @@ class CanDecoder:
         st["frames_ok"] += 1
         return msg
 
-    def _sample(self, v):
+    def _sample(self, data):
         st = self.stats
-        ch, rng, code = v["Channel"], v["Range"], v["Code"]
+        seq, period, ch, rng, last, code = self._sample_unpack(data)
         if not (rng < wire.AI_RANGES and ch < wire.AI_CHANNELS):
             st["bad_payload"] += 1
             return None
-        self._seq(v["Seq"])
+        self._seq(seq)
         st["frames_ok"] += 1
-        period = v["Period"]
         self._truth_period = None
         if self._period != period or any(c[0] == ch for c in self._codes):
             self._codes = []   # a new period (or a repeat): what was pending is lost
             self._period = period
         self._codes.append((ch, rng, code))
-        if not v["Last"]:
+        if not last:
             return None
-        msg = Sample(v["Seq"], period, tuple(self._codes))
+        msg = Sample(seq, period, tuple(self._codes))
         self._codes = []
         self._period = None
         self._truth_period = period
         self._truth_broken = False
-        self._sample_seq = msg.seq
+        self._sample_seq = seq
         self._truth = []
         return msg
 
-    def _truth_frame(self, arb_id: int, v):
+    def _truth_frame(self, arb_id: int, data):
         st = self.stats
         i = arb_id - ID_TRUTH[0]
         if self._truth_period is None or i != len(self._truth):
@@ -206,7 +342,7 @@ class CanDecoder:
             st["frames_discarded"] += 1
             return None
         st["frames_ok"] += 1
-        self._truth.append(v[TRUTH_SIGNALS[i]])
+        self._truth.append(_F64.unpack(data)[0])
         if i < 5:
             return None
         t = self._truth
@@ -214,3 +350,72 @@ class CanDecoder:
         self._truth_period = None
         return msg
 
+
+# ------------------------------------------------------------------------------------ bus load
+
+# Frames each control period puts on the bus, by message, with one AI channel: lockstep answers the
+# coil command; realtime adds the conversion request. HIL_Status comes on top, at its cycle time.
+PERIOD_FRAMES = {"lockstep": ("HIL_Command", "HIL_Sample"),
+                 "realtime": ("HIL_Control", "HIL_Command", "HIL_Sample")}
+TRUTH_FRAMES = tuple(f"HIL_Truth_{s}" for s in ("T", "H", "HDot", "DeltaTrue", "UApplied", "D"))
+
+
+def frame_bits(dlc: int, stuffing: bool = True) -> int:
+    """Bits of one classic CAN base frame (11-bit id) with `dlc` data bytes, intermission included.
+
+    47 + 8 dlc bits unstuffed: SOF, id, RTR, IDE, r0, DLC, data, CRC (34 + 8 dlc bits, the part bit
+    stuffing applies to), CRC delimiter, ACK slot and delimiter, 7 EOF, 3 intermission. Worst-case
+    stuffing adds one bit per 4 after the first of those 34 + 8 dlc (the bound of Davis et al., 2007)."""
+    n = 34 + 8 * dlc
+    return 13 + n + ((n - 1) // 4 if stuffing else 0)
+
+
+def bus_load(mode: str, truth: bool, rate_hz: float = 1000.0, bitrate: float = 1e6) -> dict:
+    """One control period's traffic from the DBC: frames, bits (nominal and worst-case stuffing),
+    and what they need at `rate_hz` against `bitrate`."""
+    db = database()
+    names = PERIOD_FRAMES[mode] + (TRUTH_FRAMES if truth else ())
+    msgs = [db.get_message_by_name(n) for n in names]
+    status = db.get_message_by_frame_id(ID_STATUS)
+    status_per_period = 1.0 / (status.cycle_time * 1e-3 * rate_hz)
+    nominal = sum(frame_bits(m.length, False) for m in msgs) + status_per_period * frame_bits(status.length, False)
+    worst = sum(frame_bits(m.length) for m in msgs) + status_per_period * frame_bits(status.length)
+    return {"mode": mode, "truth": truth, "frames": len(msgs) + status_per_period,
+            "bits_nominal": nominal, "bits_worst": worst,
+            "mbit_s_nominal": nominal * rate_hz / 1e6, "mbit_s_worst": worst * rate_hz / 1e6,
+            "load_worst": worst * rate_hz / bitrate}
+
+
+# ------------------------------------------------------------------------------------ the bus
+
+# Linux delivers a datagram for a multicast group to every socket bound to its port unless the
+# socket opts out: python-can binds ("", port) and does not, so without this a bus on another group
+# of the same port hears this rig's frames. BSD stacks (macOS) filter by the socket's own groups.
+_MULTICAST_ALL = {socket.AF_INET: (socket.IPPROTO_IP, getattr(socket, "IP_MULTICAST_ALL", 49)),
+                  socket.AF_INET6: (socket.IPPROTO_IPV6, getattr(socket, "IPV6_MULTICAST_ALL", 29))}
+
+
+def open_bus(interface: str, channel: str, **kwargs):
+    """A python-can bus, opened the same way by the emulator and the driver.
+
+    udp_multicast (the cross-process CAN link that needs no kernel module): `port` is passed on, and
+    on Linux the socket is limited to its own group. Raises what python-can raises; a missing
+    msgpack (python-can's [multicast] extra) as ImportError naming the extra."""
+    import can
+
+    if interface == "udp_multicast":
+        try:
+            import msgpack  # noqa: F401  (python-can needs it for this interface and says so less clearly)
+        except ImportError:
+            raise ImportError("the udp_multicast interface needs msgpack: pip install 'maglev-ftdo[multicast]'") from None
+    bus = can.Bus(interface=interface, channel=channel, **kwargs)
+    if interface == "udp_multicast" and sys.platform.startswith("linux"):
+        sock = bus._multicast._socket   # python-can 4.x, pinned <5 in pyproject
+        level, opt = _MULTICAST_ALL[sock.family]
+        try:
+            sock.setsockopt(level, opt, 0)
+        except OSError as exc:   # IPv6 before Linux 4.20: another rig's frames would pass as ours
+            bus.shutdown()
+            raise OSError(f"udp_multicast:{channel}: this kernel cannot keep the bus to its own group ({exc}); "
+                          "use an IPv4 group") from exc
+    return bus

@@ -94,11 +94,11 @@ class PtyPort:
 class PyserialPort:
     """Any pyserial port or URL (/dev/ttyUSB0, socket://host:port, rfc2217://...), non-blocking."""
 
-    def __init__(self, url: str, baudrate: int = 1_000_000):
+    def __init__(self, url: str, baud: int = wire.DEFAULT_BAUD):
         import serial
 
         try:
-            self.ser = serial.serial_for_url(url, baudrate=baudrate, timeout=0, write_timeout=0)
+            self.ser = serial.serial_for_url(url, baudrate=baud, timeout=0, write_timeout=0)
         except (serial.SerialException, ValueError) as exc:
             raise OSError(f"cannot open serial port {url!r}: {exc}") from exc
         self.name = url
@@ -380,10 +380,10 @@ class CanBusLink(_CanLink):
         self.bus.shutdown()
 
 
-def open_link(kind: str, port: str | None, faults: Faults, baudrate: int = 1_000_000):
+def open_link(kind: str, port: str | None, faults: Faults, baud: int = wire.DEFAULT_BAUD):
     """kind 'serial' or 'can'; port None = a fresh pty pair (CAN: slcan over it)."""
     if kind == "serial":
-        return SerialLink(PtyPort() if port is None else PyserialPort(port, baudrate), faults)
+        return SerialLink(PtyPort() if port is None else PyserialPort(port, baud), faults)
     if kind == "can":
         if port is None:
             return SlcanPtyLink(PtyPort(), faults)

@@ -27,6 +27,7 @@ import zlib
 from typing import NamedTuple
 
 VERSION = 1
+DEFAULT_BAUD = 1_000_000   # bit/s of a real serial line, both ends (a pty has none)
 
 # Frame types.
 CMD = 1

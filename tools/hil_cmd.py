@@ -48,7 +48,9 @@ def add_arguments(parser) -> None:
     p.add_argument("--plant-dt", type=float, default=1e-4, metavar="S",
                    help="realtime: the plant's integration step on the wall clock, s; a conversion sees the "
                         "plant at most this old (default 0.0001)")
-    p.add_argument("--baudrate", type=int, default=1_000_000, help="serial --port: its baud rate (default 1000000)")
+    p.add_argument("--baud", type=positive_int, default=None, metavar="N",
+                   help="serial --port: its bit rate, the same as the driver URL's baud=N (default 1000000; "
+                        "a pty has none)")
     p.add_argument("--no-rt", action="store_true",
                    help="realtime: skip the best-effort SCHED_FIFO (priority 70) and mlockall of the emulator")
     p.add_argument("--linger", type=float, default=2.0, metavar="S",
@@ -104,11 +106,12 @@ def main(args) -> int:
     from hil import emulator
     from hil.faults import Faults, parse_fault_spec
     from hil.links import open_link
+    from hil.wire import DEFAULT_BAUD
 
     if not (1e-6 <= args.plant_dt <= args.dt):
         raise UsageError(f"--plant-dt {args.plant_dt}: must be in [1e-6, --dt] s")
-    if args.baudrate < 1:
-        raise UsageError(f"--baudrate {args.baudrate}: must be a positive integer")
+    if args.baud is not None and (args.link != "serial" or args.port is None):
+        raise UsageError("--baud: only for --link serial with --port (a pty and a CAN bus have no baud rate)")
     if not args.linger >= 0.0:
         raise UsageError(f"--linger {args.linger}: must be >= 0")
     try:
@@ -123,7 +126,7 @@ def main(args) -> int:
     faults = Faults(spec, seed=args.seed)
     wake = emulator.install_signal_wakeup()
     try:
-        link = open_link(args.link, args.port, faults, baudrate=args.baudrate)
+        link = open_link(args.link, args.port, faults, baud=args.baud or DEFAULT_BAUD)
     except ValueError as exc:
         raise UsageError(str(exc)) from exc
     emu = None

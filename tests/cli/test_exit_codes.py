@@ -111,6 +111,10 @@ case("estimators-seed-negative", "estimators", "scan", "--seeds", "-1")
 case("plot-not-a-folder", "plot", "{file}")
 case("plot-no-metrics", "plot", "{out}")
 case("hil-soak-unknown-link", "hil", "soak", "--links", "usb", "--out", "{out}")
+case("hil-serve-baud-zero", *HIL, "--baud", "0")
+case("hil-serve-baud-on-a-pty", *HIL, "--baud", "115200")
+case("check-url-baud-zero", "check", "--daq", "hil-serial:/nonexistent?baud=0")
+case("check-url-baudrate-is-not-an-alias", "check", "--daq", "hil-serial:/nonexistent?baudrate=115200")
 
 
 @pytest.fixture(scope="module")

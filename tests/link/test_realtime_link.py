@@ -39,7 +39,8 @@ def test_a_second_opener_is_refused_because_the_rig_is_in_use(served, kind):
             drivers.open_daq(emu.url + "?silence=1")
         first.read_ai(0)                         # the running controller is untouched
         first.write_ao(0, 1.0)
-        assert emu.emu.counts["busy_refused"] == 0 and emu.emu.k > 0
+        # (not the plant's step count: the whole exchange may take less than one plant step)
+        assert emu.emu.counts["busy_refused"] == 0 and emu.emu.counts["conversions"] >= 1 and emu.emu.session_live
     with drivers.open_daq(emu.url + "?silence=1") as again:   # released on close: the next one may
         again.read_ai(0)
 
