@@ -12,10 +12,12 @@ Messages (same set on serial and CAN; ints travel exactly, floats as IEEE float6
                                      experiment's logger only: beside the data path)
     Status   emulator -> controller  flags (watchdog tripped, sensor frozen, ...), coil volts, counters
 
-Serial framing: each frame is COBS([version, type, seq(u16), payload, crc32]) followed by one 0x00.
+Serial framing: each frame is COBS([version, type, seq(u16), payload, crc32]) followed by one 0x00,
+every field little-endian; the CRC-32 (zlib's, computed in C) covers version, type, seq and payload.
 COBS leaves no 0x00 inside a frame, so after garbage, a dropped byte or a cut cable the decoder is back
-in step at the next 0x00; the CRC-32 (zlib's, computed in C) rejects what COBS cannot. The sequence
-number counts every frame a sender sends, so the receiver sees lost frames as gaps.
+in step at the next 0x00; the CRC rejects what COBS cannot. The sequence number counts every frame a
+sender sends, so the receiver sees lost frames as gaps. Byte layouts, CRC parameters, the state
+machine and test vectors for a firmware author: docs/protocol.md.
 
 Bad frames are counted by reason and never returned: the emulator applies nothing from them and the
 driver never takes a sample from them.
@@ -178,8 +180,8 @@ def bad_frames(stats: dict) -> int:
 _CODE = [bytes((i,)) for i in range(256)]
 
 
-def cobs_encode(data: bytes) -> bytes:
-    """Consistent Overhead Byte Stuffing: the result holds no 0x00 (blocks of <= 254 bytes)."""
+def cobs_encode_py(data: bytes) -> bytes:
+    """Consistent Overhead Byte Stuffing, canonical: the result holds no 0x00 (blocks of <= 254 bytes)."""
     if len(data) < 254:  # every frame we send: no block can reach 254 bytes
         code = _CODE
         return b"".join([code[len(b) + 1] + b for b in data.split(b"\x00")])
@@ -199,7 +201,7 @@ def cobs_encode(data: bytes) -> bytes:
     return bytes(out)
 
 
-def cobs_decode(enc) -> bytes:
+def cobs_decode_py(enc) -> bytes:
     """Inverse of cobs_encode; ValueError on a block that runs past the end or a 0x00 inside."""
     out = bytearray()
     i = 0
@@ -216,6 +218,30 @@ def cobs_decode(enc) -> bytes:
             out.append(0)
         i = j
     return bytes(out)
+
+
+# The cobs package's C extension codes a frame 12-30x faster than the functions above (0.05-0.1 us
+# against 0.6-2.8 us for our 12- to 60-byte frames: `maglev bench`, link_rtt_us.cobs_us); it is used
+# when installed (the [test] extra brings it), else they are. Both are canonical and give the same
+# bytes, which tests/link/test_wire.py holds with the package as the oracle.
+try:
+    from cobs import cobs as _cobs
+except ImportError:
+    _cobs = None
+if _cobs is not None and getattr(_cobs, "_using_extension", False):
+    COBS_IMPL = "cobs C extension"
+    cobs_encode = _cobs.encode
+
+    def cobs_decode(enc) -> bytes:
+        """Inverse of cobs_encode; ValueError on a block that runs past the end or a 0x00 inside."""
+        try:
+            return _cobs.decode(enc)
+        except _cobs.DecodeError as exc:
+            raise ValueError(str(exc)) from None
+else:
+    COBS_IMPL = "pure Python"
+    cobs_encode = cobs_encode_py
+    cobs_decode = cobs_decode_py
 
 
 # ------------------------------------------------------------------------------------ serial codec

@@ -7,6 +7,7 @@ import struct
 import zlib
 
 import pytest
+from cobs import cobs as cobs_pkg
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -34,30 +35,67 @@ to_controller = st.one_of(samples, truths, statuses)
 to_emulator = st.one_of(commands, controls)
 
 
-@given(st.binary(max_size=1200))
-def test_cobs_round_trip_and_no_zero(data):
-    enc = wire.cobs_encode(data)
-    assert 0 not in enc
-    assert wire.cobs_decode(enc) == data
+# Both COBS codecs: ours (pure Python) and the one wire uses (the cobs package's C extension when
+# installed, as under [test]); the cobs package is also the oracle both are held to.
+CODECS = [pytest.param((wire.cobs_encode_py, wire.cobs_decode_py), id="python"),
+          pytest.param((wire.cobs_encode, wire.cobs_decode), id="in-use")]
+
+# Inputs made of zero-free runs, biased to the lengths where COBS changes its block (253/254/255).
+runs = st.lists(st.one_of(st.integers(0, 600), st.sampled_from([253, 254, 255, 508, 509, 510])), max_size=4).map(
+    lambda ns: b"\x00".join(bytes(1 + (i * 7 + n) % 255 for i in range(n)) for n in ns))
+cobs_inputs = st.one_of(st.binary(max_size=1200), runs)
 
 
+def test_the_package_codec_is_in_use_when_its_c_extension_is_installed():
+    assert cobs_pkg._using_extension and wire.COBS_IMPL == "cobs C extension"
+
+
+@given(cobs_inputs)
+def test_cobs_encoders_equal_the_cobs_package_and_decode_each_other(data):
+    ours = wire.cobs_encode_py(data)
+    assert ours == cobs_pkg.encode(data) == wire.cobs_encode(data)
+    assert 0 not in ours
+    assert cobs_pkg.decode(ours) == data
+    assert wire.cobs_decode_py(cobs_pkg.encode(data)) == data == wire.cobs_decode(ours)
+
+
+def _decoded_or_error(fn, enc):
+    try:
+        return fn(enc)
+    except ValueError:
+        return "error"
+
+
+@given(st.binary(max_size=600))
+def test_cobs_decoders_accept_and_refuse_what_the_cobs_package_does(enc):
+    try:
+        want = cobs_pkg.decode(enc)
+    except cobs_pkg.DecodeError:
+        want = "error"
+    assert _decoded_or_error(wire.cobs_decode_py, enc) == want == _decoded_or_error(wire.cobs_decode, enc)
+
+
+@pytest.mark.parametrize("codec", CODECS)
 @pytest.mark.parametrize("data", [b"", b"\x00", b"\x00\x00", b"\x11" * 253, b"\x11" * 254, b"\x11" * 255,
                                   b"\x11" * 254 + b"\x00", bytes(range(256)) * 3])
-def test_cobs_edges(data):
-    assert wire.cobs_decode(wire.cobs_encode(data)) == data
+def test_cobs_edges(codec, data):
+    encode, decode = codec
+    assert decode(encode(data)) == data
 
 
-def test_cobs_known_vectors():
+@pytest.mark.parametrize("codec", CODECS)
+def test_cobs_known_vectors(codec):
+    encode, _ = codec
     # From the COBS paper / Wikipedia examples.
-    assert wire.cobs_encode(b"\x00") == b"\x01\x01"
-    assert wire.cobs_encode(b"\x11\x22\x00\x33") == b"\x03\x11\x22\x02\x33"
-    assert wire.cobs_encode(b"\x11\x00\x00\x00") == b"\x02\x11\x01\x01\x01"
+    assert encode(b"\x00") == b"\x01\x01"
+    assert encode(b"\x11\x22\x00\x33") == b"\x03\x11\x22\x02\x33"
+    assert encode(b"\x11\x00\x00\x00") == b"\x02\x11\x01\x01\x01"
     # A 254-byte zero-free run that ends the data takes no trailing 0x01 (canonical form);
     # one followed by a zero does.
     run = bytes(range(1, 255))
-    assert wire.cobs_encode(run) == b"\xff" + run
-    assert wire.cobs_encode(run + b"\x00") == b"\xff" + run + b"\x01\x01"
-    assert wire.cobs_encode(b"\x00" + run) == b"\x01\xff" + run
+    assert encode(run) == b"\xff" + run
+    assert encode(run + b"\x00") == b"\xff" + run + b"\x01\x01"
+    assert encode(b"\x00" + run) == b"\x01\xff" + run
 
 
 @given(st.lists(to_controller, max_size=20))
@@ -116,7 +154,10 @@ def _raw_frame(version, ftype, seq, payload, crc_ok=True):
     (_raw_frame(1, wire.CONTROL, 0, struct.pack("<Bq", wire.OP_AI_CONFIG, wire.ai_config_arg(16, 0))), "bad_payload"),
     (b"\x05\x01\x02\x00", "framing_errors"),   # a COBS block running past the end
 ])
-def test_each_bad_frame_is_counted_once_and_dropped(frame, counter):
+@pytest.mark.parametrize("codec", CODECS)
+def test_each_bad_frame_is_counted_once_and_dropped(frame, counter, codec, monkeypatch):
+    monkeypatch.setattr(wire, "cobs_encode", codec[0])
+    monkeypatch.setattr(wire, "cobs_decode", codec[1])
     dec = wire.FrameDecoder(wire.TO_EMULATOR)
     good = wire.encode(Command(1, 0, 123, 0))
     out = dec.feed(frame + good)
