@@ -2,44 +2,74 @@
 
     hil-can:slcan:/dev/pts/6         the pty the emulator serves as an slcan adapter (no vcan needed)
     hil-can:socketcan:vcan0          where a (virtual) SocketCAN interface exists
+    hil-can:udp_multicast:239.74.163.2?port=43113
+                                     UDP multicast between processes, no kernel module: any machine
+                                     (python-can's interface; needs msgpack, the [multicast] extra)
+    hil-can:<interface>:<channel>    any other python-can interface (pcan, kvaser, gs_usb, ...)
 
-Messages are hil/maglev.dbc, encoded and decoded with cantools (hil.can_codec). Options: those of
-hil-serial (timeout, silence, open_timeout, truth, reset, seed, case; see drivers.hil_serial: the
-same lockstep and realtime behaviour, faults and one-client rule) plus
+Messages are hil/maglev.dbc (hil.can_codec; frames, bus load and the slcan lines: docs/protocol.md).
+Options: those of hil-serial (timeout, silence, open_timeout, truth, reset, seed, case; see
+drivers.hil_serial: the same lockstep and realtime behaviour, faults and one-client rule) plus
 
     bitrate=N      passed to the python-can bus (default: the interface's own)
+    port=N         udp_multicast only: the UDP port (default 43113, python-can's); the emulator's
+                   ``--port udp_multicast:GROUP?port=N`` must give the same. A rig is its group and
+                   port: on Linux the bus hears its own group only, so two rigs may share a port.
     direct=0|1     slcan only: python-can opens and closes the adapter (its O, C and bit-rate
                    commands), and the frames' lines are then written and parsed here on the same tty
                    (default 1). python-can's slcan bus builds a Message and a line per frame in
                    Python, about 40 us each way; a realtime conversion with truth is 8 frames, so
                    that alone would take a third of a 1 kHz period. 0 sends and receives through
                    python-can's bus (the same lines on the wire).
+
+truth= defaults to 1, except against a realtime emulator on a physical bus (is_physical below), where
+it is 0: truth at 1 kHz takes six more 8-byte frames a period, 1.0-1.2 Mbit/s in all, more than a
+1 Mbit/s bus carries (docs/protocol.md, bus load). A realtime run then scores the measured position,
+as on a real card. Lockstep keeps truth on every bus: nothing there runs on the wall clock, the bus
+only sets the pace (about 1 ms a period at 1 Mbit/s), and the experiment needs it. truth=1 forces it.
 """
 from __future__ import annotations
 
 import os
+import re
 import select
 
-from hil import can_codec
+from hil import can_codec, wire
 from hil.slcan import parse_frame, slcan_line
 
 from .board import PCI1711
 from .errors import DaqBusyError, DaqLinkError, DaqValueError
-from .hil_serial import (LINK_OPTIONS, LinkDAQ, _flag, lock_exclusive, mark_tty_exclusive, read_tty,
-                         release_exclusive)
+from .hil_serial import (LINK_OPTIONS, LinkDAQ, _flag, _positive_int, lock_exclusive, mark_tty_exclusive,
+                         read_tty, release_exclusive)
 
 _MAX_LINE = 64
+# Interfaces that carry frames between processes, with no bit rate to run out of.
+_VIRTUAL = frozenset(("virtual", "udp_multicast"))
+_PTY = re.compile(r"/dev/(pts/\d+|ttys\d+)$")   # Linux, macOS
+
+
+def is_physical(interface: str, channel: str, sys_class_net: str = "/sys/class/net") -> bool:
+    """Whether the bus is a CAN wire with a bit rate: not python-can's virtual or udp_multicast, not
+    slcan on a pty (the emulator's), not a SocketCAN netdev without a device behind it (vcan, vxcan)."""
+    if interface in _VIRTUAL:
+        return False
+    if interface == "slcan":
+        return not _PTY.match(os.path.realpath(channel.partition("@")[0]))
+    if interface == "socketcan":
+        return os.path.exists(os.path.join(sys_class_net, channel, "device"))
+    return True
 
 
 class HilCanDAQ(LinkDAQ):
     """The CAN link over any python-can bus."""
 
     scheme = "hil-can"
-    url_options = {**LINK_OPTIONS, "bitrate": int, "direct": _flag}
+    url_options = {**LINK_OPTIONS, "bitrate": int, "direct": _flag, "port": _positive_int}
 
     def __init__(self, target: str, *, timeout: float | None = None, open_timeout: float = 2.0,
-                 silence: float | None = None, truth: bool = True, reset: bool = True, seed: int | None = None,
-                 case: int | None = None, bitrate: int | None = None, direct: bool = True, **common):
+                 silence: float | None = None, truth: bool | None = None, reset: bool = True,
+                 seed: int | None = None, case: int | None = None, bitrate: int | None = None,
+                 direct: bool = True, port: int | None = None, **common):
         import can
 
         interface, sep, channel = target.partition(":")
@@ -53,6 +83,13 @@ class HilCanDAQ(LinkDAQ):
         kw = {}
         if bitrate is not None:
             kw["bitrate"] = bitrate
+        if port is not None:
+            if interface != "udp_multicast":
+                raise DaqValueError(f"{self.link_name}: port= is an option of udp_multicast only")
+            if not (isinstance(port, int) and 0 < port < 65536):
+                raise DaqValueError(f"{self.link_name}: port must be a UDP port, 1..65535, got {port!r}")
+            kw["port"] = port
+            self.link_name += f"?port={port}"
         # slcan: take the one-client lock before python-can opens the tty, since opening writes adapter
         # commands (O, C) that would close the adapter under the controller already using it.
         self._lock_fd = None
@@ -73,7 +110,7 @@ class HilCanDAQ(LinkDAQ):
                 # No 2 s pause after opening: the pty is no Arduino that resets on open.
                 self._bus = slcanBus(channel=channel, sleep_after_open=0, **kw)
             else:
-                self._bus = can.Bus(interface=interface, channel=channel, **kw)
+                self._bus = can_codec.open_bus(interface, channel, **kw)
         except (can.CanError, OSError, ValueError, ImportError) as exc:
             self._release_lock()
             raise DaqLinkError(f"{self.link_name}: cannot open the bus: {exc}") from exc
@@ -86,10 +123,14 @@ class HilCanDAQ(LinkDAQ):
             self._rxbuf = bytearray()
             if self._lock_fd is not None:
                 mark_tty_exclusive(self._lock_fd)
-            self._setup(timeout=timeout, open_timeout=open_timeout, silence=silence, truth=truth, reset=reset,
-                        seed=seed, case=case, decoder_stats=self._dec.stats)
+            self._setup(timeout=timeout, open_timeout=open_timeout, silence=silence,
+                        truth=True if truth is None else truth, reset=reset, seed=seed, case=case,
+                        decoder_stats=self._dec.stats)
             self._dec.stats = self.stats
             self._start()
+            if truth is None and self.realtime and is_physical(interface, channel):
+                self._send_control(wire.OP_TRUTH, 0)   # see the module docstring: it does not fit
+                self._want_truth = False
         except BaseException:
             self._bus.shutdown()
             self._release_lock()

@@ -19,6 +19,7 @@ open_bus() opens a python-can bus for either side, with udp_multicast's group is
 """
 from __future__ import annotations
 
+import os
 import socket
 import struct
 import sys
@@ -398,24 +399,58 @@ _MULTICAST_ALL = {socket.AF_INET: (socket.IPPROTO_IP, getattr(socket, "IP_MULTIC
 def open_bus(interface: str, channel: str, **kwargs):
     """A python-can bus, opened the same way by the emulator and the driver.
 
-    udp_multicast (the cross-process CAN link that needs no kernel module): `port` is passed on, and
-    on Linux the socket is limited to its own group. Raises what python-can raises; a missing
-    msgpack (python-can's [multicast] extra) as ImportError naming the extra."""
+    udp_multicast (the cross-process CAN link that needs no kernel module) gets `port` and two fixes:
+    on Linux its socket hears its own group only, and it drops the frames it sent itself, which
+    multicast loops back to the sender. Raises what python-can raises; a missing msgpack (python-can's
+    [multicast] extra) as ImportError naming the extra."""
     import can
 
-    if interface == "udp_multicast":
-        try:
-            import msgpack  # noqa: F401  (python-can needs it for this interface and says so less clearly)
-        except ImportError:
-            raise ImportError("the udp_multicast interface needs msgpack: pip install 'maglev-ftdo[multicast]'") from None
-    bus = can.Bus(interface=interface, channel=channel, **kwargs)
-    if interface == "udp_multicast" and sys.platform.startswith("linux"):
-        sock = bus._multicast._socket   # python-can 4.x, pinned <5 in pyproject
-        level, opt = _MULTICAST_ALL[sock.family]
-        try:
-            sock.setsockopt(level, opt, 0)
-        except OSError as exc:   # IPv6 before Linux 4.20: another rig's frames would pass as ours
-            bus.shutdown()
-            raise OSError(f"udp_multicast:{channel}: this kernel cannot keep the bus to its own group ({exc}); "
-                          "use an IPv4 group") from exc
-    return bus
+    if interface != "udp_multicast":
+        return can.Bus(interface=interface, channel=channel, **kwargs)
+    try:
+        import msgpack  # noqa: F401  (python-can needs it here and says so less clearly)
+    except ImportError:
+        raise ImportError("the udp_multicast interface needs msgpack: pip install 'maglev-ftdo[multicast]'") from None
+    return _own_group_bus()(channel, **kwargs)
+
+
+_OwnGroupBus = None
+
+
+def _own_group_bus():
+    global _OwnGroupBus
+    if _OwnGroupBus is not None:
+        return _OwnGroupBus
+    from can.interfaces.udp_multicast import UdpMulticastBus
+
+    class OwnGroupBus(UdpMulticastBus):
+        """python-can 4.x's udp_multicast (pinned <5 in pyproject) limited to its group, without its echo.
+
+        Every frame it sends carries, in python-can's `channel` field (which the interface packs
+        with the frame), a token of this bus; a received frame with that token is its own."""
+
+        def __init__(self, channel, **kwargs):
+            super().__init__(channel, **kwargs)
+            self._token = f"maglev-{os.getpid()}-{id(self):x}"
+            sock = self._multicast._socket
+            if sys.platform.startswith("linux"):
+                level, opt = _MULTICAST_ALL[sock.family]
+                try:
+                    sock.setsockopt(level, opt, 0)
+                except OSError as exc:   # IPv6 before Linux 4.20: another rig's frames would pass as ours
+                    self.shutdown()
+                    raise OSError(f"udp_multicast:{channel}: this kernel cannot keep the bus to its own "
+                                  f"group ({exc}); use an IPv4 group") from exc
+
+        def send(self, msg, timeout=None):
+            msg.channel = self._token
+            super().send(msg, timeout)
+
+        def _recv_internal(self, timeout):
+            msg, filtered = super()._recv_internal(timeout)
+            if msg is not None and msg.channel == self._token:
+                return None, False   # python-can's recv then waits on for what is left of its timeout
+            return msg, filtered
+
+    _OwnGroupBus = OwnGroupBus
+    return OwnGroupBus

@@ -15,7 +15,7 @@ import tty
 from collections import deque
 
 from hil import wire
-from hil.can_codec import CanDecoder, CanEncoder, TO_EMULATOR_IDS
+from hil.can_codec import CanDecoder, CanEncoder, TO_EMULATOR_IDS, open_bus
 from hil.faults import Faults, corrupt_bytes, corrupt_line
 from hil.slcan import SlcanAdapter
 
@@ -315,19 +315,21 @@ _ERROR_FRAME = ("error frame",)
 
 
 class CanBusLink(_CanLink):
-    """Any python-can bus (socketcan:vcan0, ...): the controller opens the same interface:channel."""
+    """Any python-can bus (socketcan:vcan0, udp_multicast:239.74.163.2, ...): the controller opens the
+    same interface:channel (and udp_multicast's port)."""
 
-    def __init__(self, interface: str, channel: str, faults: Faults):
+    def __init__(self, interface: str, channel: str, faults: Faults, port: int | None = None):
         super().__init__(faults)
         import can
 
         self._can = can
+        kw = {} if port is None else {"port": port}
         try:
             # No acceptance filter: on a dedicated link a foreign frame is counted, not hidden.
-            self.bus = can.Bus(interface=interface, channel=channel)
+            self.bus = open_bus(interface, channel, **kw)
         except (can.CanError, OSError, ValueError, ImportError) as exc:
             raise OSError(f"cannot open CAN bus {interface}:{channel}: {exc}") from exc
-        self.url = f"hil-can:{interface}:{channel}"
+        self.url = f"hil-can:{interface}:{channel}" + ("" if port is None else f"?port={port}")
         self.port = self   # a bus has no peer to lose: peer_present() below answers for the "port"
         self.name = f"{interface}:{channel}"
 
@@ -387,9 +389,24 @@ def open_link(kind: str, port: str | None, faults: Faults, baud: int = wire.DEFA
     if kind == "can":
         if port is None:
             return SlcanPtyLink(PtyPort(), faults)
-        interface, sep, channel = port.partition(":")
+        target, _, query = port.partition("?")
+        interface, sep, channel = target.partition(":")
         if not sep or not interface or not channel:
             raise ValueError(f"--port {port!r}: for --link can give <python-can interface>:<channel>, "
-                             "e.g. socketcan:vcan0")
-        return CanBusLink(interface, channel, faults)
+                             "e.g. socketcan:vcan0 or udp_multicast:239.74.163.2?port=43113")
+        return CanBusLink(interface, channel, faults, _udp_port(port, interface, query))
     raise ValueError(f"--link {kind!r}: must be serial or can")
+
+
+def _udp_port(arg: str, interface: str, query: str) -> int | None:
+    """The port= of `--port udp_multicast:GROUP?port=N`, the driver URL's option of the same name."""
+    if not query:
+        return None
+    name, eq, value = query.partition("=")
+    if name != "port" or not eq:
+        raise ValueError(f"--port {arg!r}: the only option is port=N (of udp_multicast)")
+    if interface != "udp_multicast":
+        raise ValueError(f"--port {arg!r}: port= is an option of udp_multicast only")
+    if not (value.isdigit() and 0 < int(value) < 65536):
+        raise ValueError(f"--port {arg!r}: port must be a UDP port, 1..65535")
+    return int(value)

@@ -3,6 +3,8 @@
     maglev hil serve --link serial                 # a pty pair; prints {"daq": "hil-serial:/dev/pts/N"}
     maglev hil serve --link can                    # a pty speaking slcan; {"daq": "hil-can:slcan:/dev/pts/N"}
     maglev hil serve --link can --port socketcan:vcan0
+    maglev hil serve --link can --port 'udp_multicast:239.74.163.2?port=43113'   # no kernel module
+    maglev hil serve --link serial --port /dev/ttyUSB0 --baud 115200
     maglev hil serve --link serial --mode realtime --fault drop=0.01,delay_ms=2,corrupt=0.01,freeze=5
 
 The first stdout line is the JSON object naming the URL to open; events (resets, watchdog, coil 0 V,
@@ -44,7 +46,9 @@ def add_arguments(parser) -> None:
                         "the coil channel (default 100)")
     p.add_argument("--fault", metavar="SPEC", help="e.g. drop=0.1,delay_ms=2,corrupt=0.01,freeze=5.0")
     p.add_argument("--port", metavar="P",
-                   help="serial: a pyserial port or URL instead of a new pty; can: <python-can interface>:<channel>")
+                   help="serial: a pyserial port or URL instead of a new pty; can: <python-can interface>:<channel>, "
+                        "e.g. socketcan:vcan0, or udp_multicast:<group>[?port=N] between processes without a "
+                        "kernel module")
     p.add_argument("--plant-dt", type=float, default=1e-4, metavar="S",
                    help="realtime: the plant's integration step on the wall clock, s; a conversion sees the "
                         "plant at most this old (default 0.0001)")

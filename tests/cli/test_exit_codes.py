@@ -115,6 +115,8 @@ case("hil-serve-baud-zero", *HIL, "--baud", "0")
 case("hil-serve-baud-on-a-pty", *HIL, "--baud", "115200")
 case("check-url-baud-zero", "check", "--daq", "hil-serial:/nonexistent?baud=0")
 case("check-url-baudrate-is-not-an-alias", "check", "--daq", "hil-serial:/nonexistent?baudrate=115200")
+case("check-url-port-not-udp-multicast", "check", "--daq", "hil-can:virtual:x?port=43113")
+case("hil-serve-port-option-not-udp-multicast", "hil", "serve", "--link", "can", "--port", "virtual:x?port=5")
 
 
 @pytest.fixture(scope="module")
