@@ -120,7 +120,7 @@ class HilCanDAQ(LinkDAQ):
             super().__init__(PCI1711, **common)
             # The lock's descriptor is the same tty, raw since pyserial set it up: the direct lines use it.
             self._fd = self._lock_fd if (interface == "slcan" and direct) else None
-            self._rxbuf = bytearray()
+            self._rxbuf = b""
             if self._lock_fd is not None:
                 mark_tty_exclusive(self._lock_fd)
             self._setup(timeout=timeout, open_timeout=open_timeout, silence=silence,
@@ -185,20 +185,11 @@ class HilCanDAQ(LinkDAQ):
             raise DaqLinkError(f"{self.link_name}: the emulator closed the link ({exc})") from exc
         if not data:
             return
-        buf = self._rxbuf
-        buf += data
+        # Lines end in CR; a BEL is the adapter refusing a command (python-can's, while opening).
+        *lines, rest = (self._rxbuf + data).replace(b"\a", b"\r").split(b"\r")
         dec = self._dec.feed
         on = self._on_message
-        start = 0
-        n = len(buf)
-        while start < n:
-            cr = buf.find(b"\r", start)
-            bel = buf.find(b"\a", start)
-            end = cr if bel < 0 or 0 <= cr < bel else bel
-            if end < 0:
-                break
-            line = bytes(buf[start:end])
-            start = end + 1
+        for line in lines:
             if not line:
                 continue   # an adapter's acknowledgement (CR) or refusal (BEL) of a command
             frame = parse_frame(line) if line[0] in b"tTrR" else None
@@ -208,10 +199,10 @@ class HilCanDAQ(LinkDAQ):
             m = dec(frame[0], frame[1], frame[2], frame[3])
             if m is not None:
                 on(m)
-        del buf[:start]
-        if len(buf) > _MAX_LINE:
+        if len(rest) > _MAX_LINE:
             self.stats["framing_errors"] += 1
-            buf.clear()
+            rest = b""
+        self._rxbuf = rest
 
     def _poll(self, timeout: float) -> None:
         if self._fd is not None:

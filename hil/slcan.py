@@ -37,6 +37,7 @@ python-can ignores the BEL.
 """
 from __future__ import annotations
 
+import binascii
 import re
 
 _HEX = frozenset(b"0123456789ABCDEFabcdef")
@@ -70,7 +71,7 @@ _COMMANDS = {
 
 def slcan_line(arb_id: int, data) -> bytes:
     """A classic standard-id data frame as the adapter sends it: t<id:3><dlc><data hex>\\r."""
-    return b"t%03X%d%s\r" % (arb_id, len(data), data.hex().upper().encode())
+    return b"t%03X%d%s\r" % (arb_id, len(data), binascii.hexlify(data).upper())
 
 
 class SlcanAdapter:
@@ -175,4 +176,4 @@ def parse_frame(line: bytes):
     arb_id = int(body[:n_id], 16)
     if arb_id > (0x1FFFFFFF if ext else 0x7FF):
         return None
-    return arb_id, bytes.fromhex(body[n_id + 1:].decode()), ext, remote
+    return arb_id, binascii.unhexlify(body[n_id + 1:]), ext, remote

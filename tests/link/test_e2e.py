@@ -11,6 +11,8 @@ from pathlib import Path
 import pytest
 
 import drivers
+from hil import wire
+
 REPO = Path(__file__).resolve().parents[2]
 
 LINKS = ["serial", "can"]
@@ -224,7 +226,15 @@ def test_bench_link_reports_both_links_and_the_raw_pty():
     r = bench_link(duration_s=0.6)
     for key in ("serial", "can", "raw_pty"):
         assert 0 < r[key]["p50"] <= r[key]["p99"] and r[key]["n"] >= 100
-    assert r["serial_p99_over_raw_pty_p99"] > 0
+        cpu = r[key]["cpu_us_per_rt"]
+        assert cpu["driver_user"] + cpu["driver_sys"] > 0 and r[key]["wakeups_per_rt"]["driver"] > 0
+        assert cpu["peer_user"] is not None and r[key]["wakeups_per_rt"]["peer"] > 0   # Linux: /proc
+    assert r["serial_p99_over_raw_pty_p99"] > 0 and r["can_p99_over_raw_pty_p99"] > 0
+    # bytes per round trip, from the codecs: a Command and a one-channel Sample each way
+    assert r["serial"]["bytes_per_rt"] == len(wire.encode_command(0, 0, 0, 0)) + len(wire.encode_sample(0, 0, ((0, 0, 0),)))
+    assert r["can"]["frames_per_rt"] == 2 and r["raw_pty"]["bytes_per_rt"] == 28
+    assert r["cobs_us"]["in_use"] == wire.COBS_IMPL
+    assert r["cobs_us"]["command"]["ours_encode"] > 0 and r["cobs_us"]["command"]["cobs_package_encode"] > 0
     for link in ("serial", "can"):
         dead = r["emulator_killed"][link]
         assert dead["error"] in ("DaqLinkError", "DaqTimeoutError") and dead["raised_after_us"] > 0
