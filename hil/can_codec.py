@@ -119,7 +119,10 @@ class _ControlFields:
             raise ValueError(f"{DBC_PATH.name}: HIL_Control has no multiplexed entry for Op {sorted(missing)}")
 
     def pack(self, seq: int, op: int, arg: int) -> bytes:
-        mask = self.args[op][0]
+        entry = self.args.get(op)
+        if entry is None:
+            raise ValueError(f"cannot encode Control op {op}: {DBC_PATH.name} defines no such Op")
+        mask = entry[0]
         raw = (seq & 0xFF) | (op & 0xFF) << 8 | (arg & mask) << self.arg_start
         return raw.to_bytes(self.length, "little")
 

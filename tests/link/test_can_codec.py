@@ -192,6 +192,11 @@ def test_control_frames_are_cantools_frames_and_carry_the_serial_arg(seq, op_arg
     assert dec.feed(i, data) == Control(seq, op, arg)
 
 
+def test_an_op_the_dbc_lacks_is_not_encoded():
+    with pytest.raises(ValueError, match="op 99"):
+        CanEncoder().control(99, 0)
+
+
 def test_an_op_without_argument_sends_none():
     dec = CanDecoder(can_codec.TO_EMULATOR_IDS)
     ((i, data),) = CanEncoder().control(wire.OP_START, 12345)

@@ -39,8 +39,10 @@ def test_a_second_opener_is_refused_because_the_rig_is_in_use(served, kind):
             drivers.open_daq(emu.url + "?silence=1")
         first.read_ai(0)                         # the running controller is untouched
         first.write_ao(0, 1.0)
-        # (not the plant's step count: the whole exchange may take less than one plant step)
-        assert emu.emu.counts["busy_refused"] == 0 and emu.emu.counts["conversions"] >= 1 and emu.emu.session_live
+        # The emulator (a thread here) answers the read's conversion in its own time; not the plant's
+        # step count either: the whole exchange may take less than one plant step.
+        _poll_until(first, lambda: emu.emu.counts["conversions"] >= 1, "the emulator's answer to the read")
+        assert emu.emu.counts["busy_refused"] == 0 and emu.emu.session_live
     with drivers.open_daq(emu.url + "?silence=1") as again:   # released on close: the next one may
         again.read_ai(0)
 
@@ -66,7 +68,9 @@ def test_a_silent_link_is_counted_then_trips_past_its_budget_naming_it(served):
             for _ in range(1000):
                 daq.read_ai(0)
         late = daq.stats["late_samples"]
-        assert late >= 2 and daq.stats["held_uses"] == late   # every held value was counted
+        # Every held value was counted; one late read may instead have got the answer that was already
+        # on its way when the drop began (it failed 1 run in 8 on a loaded machine before this allowed it).
+        assert late >= 2 and late - 1 <= daq.stats["held_uses"] <= late
         silent_ms = float(str(exc.value).split("no sample for ")[1].split(" ms")[0])
         assert silent_ms >= 50
 
