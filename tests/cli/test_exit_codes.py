@@ -137,6 +137,12 @@ for cmd, base, extra in (("experiment", EXP, []), ("run", RUN, SIM), ("jitter", 
 case("jitter-format-mat", "jitter", "--no-rt", *SHORT, *SIM, "--format", "mat", "--out", "{out}")
 case("run-format-mat-too-long", "run", "--no-rt", *SIM, "--format", "mat", "--duration", "1e5", "--out", "{out}")
 case("plot-format-unknown", "plot", "{out}", "--format", "tiff")
+case("hil-serve-baud-zero", *HIL, "--baud", "0")
+case("hil-serve-baud-on-a-pty", *HIL, "--baud", "115200")
+case("check-url-baud-zero", "check", "--daq", "hil-serial:/nonexistent?baud=0")
+case("check-url-baudrate-is-not-an-alias", "check", "--daq", "hil-serial:/nonexistent?baudrate=115200")
+case("check-url-port-not-udp-multicast", "check", "--daq", "hil-can:virtual:x?port=43113")
+case("hil-serve-port-option-not-udp-multicast", "hil", "serve", "--link", "can", "--port", "virtual:x?port=5")
 
 
 @pytest.fixture(scope="module")
