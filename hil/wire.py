@@ -336,6 +336,23 @@ def _decode_payload(ftype: int, seq: int, p: bytes):
     return None
 
 
+def split_frames(buf: bytearray) -> list:
+    """Take the complete frames out of buf: each without its 0x00, empty ones (two delimiters in a
+    row) skipped; what follows the last 0x00 stays in buf for the next bytes."""
+    frames = []
+    start = 0
+    while True:
+        end = buf.find(0, start)
+        if end < 0:
+            break
+        if end > start:
+            frames.append(bytes(buf[start:end]))
+        start = end + 1
+    if start:
+        del buf[:start]
+    return frames
+
+
 class FrameDecoder:
     """Byte stream -> messages. Feed it whatever arrived; it keeps partial frames between calls.
 
@@ -357,18 +374,10 @@ class FrameDecoder:
         buf = self._buf
         buf += data
         out = []
-        start = 0
-        while True:
-            end = buf.find(0, start)
-            if end < 0:
-                break
-            if end > start:
-                msg = self.decode_frame(bytes(buf[start:end]))
-                if msg is not None:
-                    out.append(msg)
-            start = end + 1
-        if start:
-            del buf[:start]
+        for enc in split_frames(buf):
+            msg = self.decode_frame(enc)
+            if msg is not None:
+                out.append(msg)
         if len(buf) > MAX_FRAME:
             # Garbage without a delimiter: drop it and wait for the next 0x00 to resynchronise.
             self.stats["framing_errors"] += 1

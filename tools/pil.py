@@ -162,21 +162,6 @@ def _body(enc: bytes):
     return body[:-4]
 
 
-def _split(buf: bytearray):
-    """The complete frames in buf (removed from it), without their 0x00."""
-    frames = []
-    start = 0
-    while True:
-        end = buf.find(0, start)
-        if end < 0:
-            break
-        if end > start:
-            frames.append(bytes(buf[start:end]))
-        start = end + 1
-    del buf[:start]
-    return frames
-
-
 class Relay:
     """Between the emulator's pty and the target's tty: frames pass unchanged, Truth (from the
     emulator) and LOG, REPORT (from the target) are taken out and recorded for periods 0..n-1."""
@@ -258,7 +243,7 @@ class Relay:
                     last = self.clock()
                 buf = self._rx[fd]
                 buf += data
-                for enc in _split(buf):
+                for enc in wire.split_frames(buf):
                     handlers[fd](enc)
             if self.report is None:
                 why = alive()
