@@ -96,6 +96,7 @@ class PlantParams(_FromDict):
     u_max: float = 4.5
     coil_tau: float = 0.0
     substeps: int = 4
+    disturbance_scale: float = 1.0
 
     def __post_init__(self):
         name = type(self).__name__
@@ -117,6 +118,9 @@ class PlantParams(_FromDict):
         object.__setattr__(self, "substeps", _check_int(
             name, "substeps", self.substeps, condition=f"1 <= substeps <= {MAX_SUBSTEPS}",
             ok=lambda n: 1 <= n <= MAX_SUBSTEPS))
+        object.__setattr__(self, "disturbance_scale", _check_real(
+            name, "disturbance_scale", self.disturbance_scale, condition=">= 0 (1 = the paper's amplitude)",
+            ok=lambda x: x >= 0.0))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -146,15 +150,16 @@ class SensorParams(_FromDict):
 _W1 = math.pi / 10.0
 
 
-def disturbance(case: int, t: float, t_switch: float = 20.0) -> float:
-    """External disturbance d(t) in m/s^2, added to h''; zero before t_switch (stage 1)."""
+def disturbance(case: int, t: float, t_switch: float = 20.0, scale: float = 1.0) -> float:
+    """External disturbance d(t) in m/s^2, added to h''; zero before t_switch (stage 1); ``scale``
+    times the paper's amplitude (PlantParams.disturbance_scale)."""
     if case == 1:
-        return 2.0 * math.sin(math.pi * t / 5.0) if t >= t_switch else 0.0  # eq (42)
+        return (2.0 * scale) * math.sin(math.pi * t / 5.0) if t >= t_switch else 0.0  # eq (42)
     if case == 2:
         if t < t_switch:
             return 0.0
-        return (math.sin(math.pi * t / 10.0) + 0.8 * math.sin(math.pi * t / 5.0)
-                + 0.8 * math.sin(2.0 * math.pi * t / 5.0))  # eq (44)
+        return scale * (math.sin(math.pi * t / 10.0) + 0.8 * math.sin(math.pi * t / 5.0)
+                        + 0.8 * math.sin(2.0 * math.pi * t / 5.0))  # eq (44)
     if case == 0:
         return 0.0
     raise ValueError(f"disturbance case must be 0, 1 or 2, got {case!r}")
@@ -228,7 +233,7 @@ class MaglevPlant:
         into it, the ball does not accelerate. `d` saves recomputing disturbance(case, t)."""
         p = self.params
         if d is None:
-            d = disturbance(self.case, t, self.t_switch)
+            d = disturbance(self.case, t, self.t_switch, p.disturbance_scale)
         hf = h if h > p.h_min else p.h_min
         a = p.g - p.gamma * u_eff * u_eff / (hf * hf) + d  # eq (40)
         if (h >= p.h_stand and h_dot >= 0.0 and a > 0.0) or (h <= p.h_min and h_dot <= 0.0 and a < 0.0):
@@ -271,8 +276,10 @@ class MaglevPlant:
         gb = self._gbuf
         m = 2 * n + 1
 
-        # g + d(t) at the stage instants (eqs 42, 44).
+        # g + d(t) at the stage instants (eqs 42, 44). The scale is folded into each term's
+        # coefficient, so that at 1.0 every product, and so every bit, is the unscaled one.
         case = self.case
+        k = self.params.disturbance_scale
         ts = self.t_switch
         if case == 0 or t + dt < ts:
             if cb[0] != g or cb[m - 1] != g:
@@ -291,17 +298,20 @@ class MaglevPlant:
             cr = self._rot_c
             sr = self._rot_s
             if case == 1:
+                a = 4.0 * k
                 for j in range(m):
-                    cb[j] = g + 4.0 * s * c  # 2 sin(2x)
+                    cb[j] = g + a * s * c  # 2 sin(2x)
                     s, c = s * cr + c * sr, c * cr - s * sr
             else:
+                a2 = 0.8 * k
+                a4 = 1.6 * k
                 for j in range(m):
                     s2 = 2.0 * s * c
-                    cb[j] = g + s + 0.8 * s2 + 1.6 * s2 * (c * c - s * s)  # sin x + 0.8 sin 2x + 0.8 sin 4x
+                    cb[j] = g + k * s + a2 * s2 + a4 * s2 * (c * c - s * s)  # sin x + 0.8 sin 2x + 0.8 sin 4x
                     s, c = s * cr + c * sr, c * cr - s * sr
         else:  # the one period that straddles t_switch
             for j in range(m):
-                cb[j] = g + disturbance(case, t + j * hh, ts)
+                cb[j] = g + disturbance(case, t + j * hh, ts, k)
 
         # Gamma*u_eff^2 at the stage instants; the coil lag with u held is solved exactly (stable for
         # any tau/dt), so RK4 only integrates the mechanics.
@@ -574,7 +584,7 @@ class MaglevRig:
         h = pl.h
         u = pl.u_applied
         uc = pl.u_coil
-        d = disturbance(self.case, t, pl.t_switch)
+        d = disturbance(self.case, t, pl.t_switch, p.disturbance_scale)
         hf = h if h > p.h_min else p.h_min        # as MaglevPlant.acceleration
         return Truth(t, h, pl.h_dot, (p.gamma_nominal * u * u - p.gamma * uc * uc) / (hf * hf) + d, u, d)
 

@@ -214,13 +214,15 @@ def test_disturbance_values():
         disturbance(3, 25.0)
 
 
+@pytest.mark.parametrize("scale", [1.0, 0.35, 2.5])
 @pytest.mark.parametrize("case", [1, 2])
-def test_plant_integrates_the_same_disturbance(case):
+def test_plant_integrates_the_same_disturbance(case, scale):
     # The step's fast disturbance evaluation (harmonic rotation for case 2) against disturbance().
     dt = 1e-3
-    a = MaglevPlant(PlantParams(h0=0.015), case=case, t_switch=0.0)
+    params = PlantParams(h0=0.015, disturbance_scale=scale)
+    a = MaglevPlant(params, case=case, t_switch=0.0)
     run(a, u_eq(0.015), 20, t0=21.0)
-    b = MaglevPlant(PlantParams(h0=0.015), case=case, t_switch=0.0)
+    b = MaglevPlant(params, case=case, t_switch=0.0)
     for k in range(20):
         t = 21.0 + k * dt
         # Reference: one substep-stage at a time via update() with RK4 by hand.
@@ -238,6 +240,18 @@ def test_plant_integrates_the_same_disturbance(case):
     assert a.h == pytest.approx(b.h, rel=0, abs=1e-14)
     assert a.h_dot == pytest.approx(b.h_dot, rel=0, abs=1e-11)
     assert abs(a.h - 0.015) > 1e-6  # the disturbance really moved it
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_disturbance_scale_multiplies_the_amplitude(case):
+    for t in (21.3, 24.9, 37.05):
+        assert disturbance(case, t, scale=0.5) == pytest.approx(0.5 * disturbance(case, t), rel=1e-15)
+        assert disturbance(case, t, scale=0.0) == 0.0
+    rig = MaglevRig(PlantParams(disturbance_scale=3.0), case=case)
+    rig.t = 23.0
+    assert rig.truth.d == pytest.approx(3.0 * disturbance(case, 23.0), rel=1e-15)
+    with pytest.raises(ValueError, match="disturbance_scale"):
+        PlantParams(disturbance_scale=-1.0)
 
 
 def test_disturbance_switches_on_mid_period():
