@@ -68,7 +68,7 @@ def test_no_file_gives_the_defaults_and_the_example_describes_them():
 
 def test_every_value_in_the_example_has_a_comment():
     lines = [ln for ln in EXAMPLE.read_text().splitlines() if re.match(r"^\s*\w+\s*=", ln)]
-    assert len(lines) == 12 + 4 + 5 + 2 + 3  # every field of every section
+    assert len(lines) == 13 + 4 + 5 + 2 + 3  # every field of every section
     assert all("#" in ln.split("=", 1)[1] for ln in lines)
 
 
