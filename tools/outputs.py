@@ -33,6 +33,7 @@ KINDS = {
     "mat": ("*.mat",),
     "runs": ("runs.csv",),
     "summary": ("summary.json",),
+    "journal": ("journal.jsonl",),
 }
 REMOVE = "remove"    # a deterministic simulation can be run again: replace what it left, say so
 REFUSE = "refuse"    # a rig measurement cannot: keep it unless --force
