@@ -8,6 +8,7 @@ controller, the figures of Figs 12-16, and the metrics table on stdout.
 """
 from __future__ import annotations
 
+import functools
 import json
 import time
 from pathlib import Path
@@ -179,8 +180,10 @@ def provenance(rig, gains, seed, estimators=None):
             "python": platform.python_version(), "numpy": np.__version__}
 
 
+@functools.lru_cache(maxsize=1)
 def _git_commit():
-    """HEAD of the checkout the package runs from, or None (an installed wheel, no git)."""
+    """HEAD of the checkout the package runs from, or None (an installed wheel, no git). Asked once
+    per process: a sweep's worker runs thousands of experiments."""
     import subprocess
 
     try:

@@ -180,6 +180,9 @@ def done_indices(journal):
 
 # ------------------------------------------------------------------------------ the engine
 
+def _warm_up():
+    import tools.experiment  # noqa: F401
+
 def _dask():
     try:
         import dask  # noqa: F401
@@ -212,10 +215,23 @@ class Engine:
                 raise RuntimeError(f"--scheduler {scheduler}: cannot reach the Dask scheduler: "
                                    f"{message_of(exc)}") from None
         else:
+            import dask
+            # The workers' statistical profiler samples the running task's stack 100 times a second;
+            # nobody reads it in a sweep, and it costs the runs' time.
+            dask.config.set({"distributed.worker.profile.enabled": False})
+            # Without the dashboard the scheduler still serves HTTP (health, metrics): on a free port
+            # of 127.0.0.1, not on 8787 where another sweep's may be.
             self.cluster = distributed.LocalCluster(
                 n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                dashboard_address=":8787" if dashboard else None, silence_logs=logging.ERROR)
+                dashboard_address="127.0.0.1:8787" if dashboard else None,
+                scheduler_kwargs={} if dashboard else {"dashboard_address": "127.0.0.1:0"},
+                silence_logs=logging.ERROR)
             self.client = distributed.Client(self.cluster)
+            if dashboard:
+                print(f"maglev sweep: dashboard at {self.client.dashboard_link}", flush=True)
+        # Each worker imports the experiment's modules now, so the first run of each is not charged
+        # for them (and a worker without the project fails here, with the import's own message).
+        self.client.run(_warm_up)
         self.start_s = time.perf_counter() - t0
         self.distributed = distributed
 
