@@ -132,6 +132,7 @@ class Journal:
     finished point, each flushed and fsync'd. A torn last line (a kill mid-write) is dropped on read."""
 
     def __init__(self, path, digest, total, resume):
+        """Opened with resume, an existing journal must be this sweep's (check_resumable)."""
         self.path = Path(path)
         self.rows = {}
         self.lines = 0
@@ -151,11 +152,7 @@ class Journal:
                 f.truncate(len(good))
         for n, line in enumerate(good.decode().splitlines()):
             rec = json.loads(line)
-            if n == 0:
-                if rec.get("sweep") != digest:
-                    raise UsageError(f"--resume: {self.path} records another sweep (its points differ from "
-                                     "this file's); give another --out, or run without --resume to start over")
-            else:
+            if n:
                 self.rows[rec["row"]["index"]] = rec["row"]
             self.lines += 1
 
@@ -171,6 +168,24 @@ class Journal:
 
     def close(self):
         self.f.close()
+
+
+def check_resumable(path, digest):
+    """Refuse (UsageError) to resume into a journal that another sweep wrote; nothing is touched."""
+    try:
+        with open(path) as f:
+            header = f.readline()
+    except FileNotFoundError:
+        return
+    except OSError as exc:
+        raise UsageError(f"--resume: cannot read {path}: {exc.strerror or exc}") from None
+    try:
+        ours = json.loads(header).get("sweep") == digest
+    except (ValueError, AttributeError):
+        ours = header == ""     # a journal cut before its header was written holds nothing
+    if not ours:
+        raise UsageError(f"--resume: {path} records another sweep (its points differ from this file's); "
+                         "give another --out, or run without --resume to start over")
 
 
 def done_indices(journal):
@@ -358,6 +373,8 @@ def main(args):
     if args.bench:
         from tools.sweepbench import bench
         return bench(sweep, args.out, workers=args.workers, scheduler=args.scheduler, progress=not args.no_progress)
+    if args.resume:
+        check_resumable(Path(args.out) / JOURNAL, sweep.digest)
     kinds = OUTPUT_KINDS if args.resume else OUTPUT_KINDS + ("journal",)
     prepare_out_dir(args.out, kinds=kinds, replace=REMOVE, who="maglev sweep")
     workers = args.workers or (None if args.scheduler else usable_cores())
