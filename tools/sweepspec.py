@@ -426,10 +426,12 @@ def point_files(point):
 
 
 def experiment_command(point, rig_path, gains_path, out):
-    """The ``maglev experiment`` command lines that run this point (one for all three controllers)."""
+    """The ``maglev experiment`` command lines that run this point: one for all three controllers,
+    or one per controller (each in its own folder under ``out``) for fewer."""
     laws = point["controllers"]
-    which = ["all"] if tuple(laws) == control.LAWS else laws
-    est = ",".join(f"{law}={point['estimators'][law]}" for law in laws)
+    which = [("all", out)] if tuple(laws) == control.LAWS else [(law, Path(out) / law) for law in laws]
+    def estimator(c):
+        return ",".join(f"{law}={point['estimators'][law]}" for law in laws) if c == "all" else point["estimators"][c]
     return [f"maglev experiment --case {point['case']} --controller {c} --dt {point['dt']!r} "
             f"--duration {point['duration']!r} --seed {point['seed']} --rig {rig_path} --gains {gains_path} "
-            f"--estimator {est} --out {out}" for c in which]
+            f"--estimator {estimator(c)} --out {folder}" for c, folder in which]
