@@ -284,6 +284,7 @@ def load_sweep(path) -> Sweep:
                 if not _is_number(getattr(gains[law], key)):
                     raise where(f"{name}: {key} is not a number; give a value or a list")
                 gdraws[(law, key)] = d
+                _check_range(where, name, d, law, key, gains[law])
             else:
                 fixed[(law, key)] = value
     random = bool(pdraws or gdraws)
@@ -333,6 +334,19 @@ def _base_file(where, sw, key, base, loader):
         raise where(f"[sweep] {key}: {exc}") from None
 
 
+def _check_range(where, name, draw, law, key, base):
+    """A uniform range must hold only possible gains, whichever values the draws happen to hit."""
+    if draw.dist != "uniform":
+        return
+    b = getattr(base, key)
+    ends = (draw.lo, draw.hi) if draw.pct is None else (b * (1 - draw.pct / 100), b * (1 + draw.pct / 100))
+    for v in ends:
+        try:
+            GAIN_CLASSES[law].from_dict({key: v}, base=base)
+        except GainError as exc:
+            raise where(f"{name}: the range reaches {v!r}: {exc}") from None
+
+
 def _draw_values(where, idx, seed, d, rig_dict, pdraws, gains, gdraws):
     sections = {k: dict(v) for k, v in rig_dict.items()}
     factors = {}
@@ -347,9 +361,11 @@ def _draw_values(where, idx, seed, d, rig_dict, pdraws, gains, gdraws):
         sections["plant"]["gamma"] = rig_dict["plant"]["gamma"] * factors.get("gamma", 1.0) / factors.get("mass", 1.0)
     gvals = {(law, key): draw.sample(seed, d, getattr(gains[law], key)) for (law, key), draw in gdraws.items()}
     try:
-        rig_from_dict(sections, where=f"draw {d} (point {idx})")
+        rig_from_dict(sections, where="rig")
     except RigFileError as exc:
-        raise where(f"[perturb] {exc}") from None
+        keys = ", ".join(f"perturb.{k}" for k in pdraws)
+        raise where(f"{keys} at draw {d} (point {idx}) make an impossible rig: {str(exc).removeprefix('rig: ')} "
+                    "(gamma follows mass: Gamma = sigma*K^2/m)") from None
     return sections, gvals
 
 

@@ -187,19 +187,19 @@ def format_summary(summary):
             ci = "-" if s["ci95"] is None else f"{_g(s['mean'])} +- {_g((s['ci95'][1] - s['ci95'][0]) / 2)}"
             lines.append(f"{law:<10} {m:<27} {_g(s['median']):>10} {_g(s['p5']):>10} {_g(s['p95']):>10} {ci:>22}")
     for b, by in summary.get("beats", {}).items():
-        lines.append(f"proposed beats {b}: stage-2 RMS in {_pct(by[RMS2])} of runs, chattering in {_pct(by[CHAT])}")
+        lines.append(f"proposed beats {b}: stage-2 RMS in {_pct(by[RMS2])}, chattering in {_pct(by[CHAT])}")
     lead = summary.get("lead")
     if lead:
         for name in [k for k in lead if k not in ("rms_stage2_factor", "chattering_factor")]:
             v = lead[name]
             plants = "-" if v["plant_fraction"] is None else f"{v['plant_fraction']:.1%} of {v['plants']}"
             lines.append(f"proposed leads {name.replace('_', ' ')} by >= {lead['rms_stage2_factor']:g}x stage-2 RMS "
-                         f"and >= {lead['chattering_factor']:g}x chattering: {_pct(v)} of runs, {plants} plants")
+                         f"and >= {lead['chattering_factor']:g}x chattering: {_pct(v)}, {plants} plants")
     return "\n".join(lines)
 
 
 def _pct(frac):
-    return "-" if frac["fraction"] is None else f"{frac['fraction']:.1%} of {frac['runs']}"
+    return "- (no run to compare)" if frac["fraction"] is None else f"{frac['fraction']:.1%} of {frac['runs']} runs"
 
 
 # ------------------------------------------------------------------------------ figures
