@@ -35,6 +35,9 @@ SIM = ["--daq", "sim://maglev"]
 # {stale} a folder holding an earlier run's outputs, {rig:NAME} / {gains:NAME} files made below.
 RIGS = {"toml": "[daq\n", "nontable": "daq = 5\n", "key": "[daq]\nai_chanel = 1\n",
         "value": "[safety]\nh_min_m = 0.03\nh_max_m = 0.01\n"}
+SWEEPS = {"toml": "[sweep\n", "key": "[sweep]\nduraton = 1\n", "value": "[sweep]\nduration = -1\n",
+          "draw": "[perturb]\nmass = { pct = 150 }\n", "gain": "[gains.proposed]\nomega1 = [0.5, 2.0]\n",
+          "good": "[sweep]\nduration = 0.05\n"}
 GAINS = {"toml": "[proposed\n", "nontable": "proposed = 5\n", "key": "[proposed]\nalpha22 = 1.0\n",
          "table": "[pid]\nkp = 1\n", "value": "[proposed]\nalpha2 = \"x\"\n"}
 
@@ -111,6 +114,20 @@ case("estimators-seed-negative", "estimators", "scan", "--seeds", "-1")
 case("plot-not-a-folder", "plot", "{file}")
 case("plot-no-metrics", "plot", "{out}")
 case("hil-soak-unknown-link", "hil", "soak", "--links", "usb", "--out", "{out}")
+SWEEP = ["sweep", "--no-progress", "--no-figures"]
+for s in (k for k in SWEEPS if k != "good"):
+    case(f"sweep-{s}", *SWEEP, "{sweep:" + s + "}", "--out", "{out}")
+case("sweep-missing", *SWEEP, "no-such-sweep", "--out", "{out}")
+case("sweep-workers-zero", *SWEEP, "{sweep:good}", "--workers", "0", "--out", "{out}")
+case("sweep-workers-and-scheduler", *SWEEP, "{sweep:good}", "--workers", "2", "--scheduler", "tcp://127.0.0.1:8786",
+     "--out", "{out}")
+case("sweep-bad-scheduler", *SWEEP, "{sweep:good}", "--scheduler", "tcp://nowhere", "--out", "{out}")
+case("sweep-export-out-of-range", *SWEEP, "{sweep:good}", "--export", "5", "--out", "{out}")
+case("sweep-resume-and-export", *SWEEP, "{sweep:good}", "--resume", "--export", "0", "--out", "{out}")
+case("sweep-bench-scheduler", *SWEEP, "{sweep:good}", "--bench", "--scheduler", "tcp://127.0.0.1:8786",
+     "--out", "{out}")
+for what, path in OUT_CASES:
+    case(f"sweep-out-{what}", *SWEEP, "{sweep:good}", "--out", path)
 
 
 @pytest.fixture(scope="module")
@@ -121,6 +138,8 @@ def files(tmp_path_factory):
         (root / f"rig-{name}.toml").write_text(text)
     for name, text in GAINS.items():
         (root / f"gains-{name}.toml").write_text(text)
+    for name, text in SWEEPS.items():
+        (root / f"sweep-{name}.toml").write_text(text)
     stale = root / "stale"
     stale.mkdir()
     (stale / "metrics.json").write_text("{}\n")
@@ -138,6 +157,7 @@ def expand(argv, files, out):
              "{stale}": str(files["root"] / "stale")}
     subst.update({"{rig:" + n + "}": str(files["root"] / f"rig-{n}.toml") for n in RIGS})
     subst.update({"{gains:" + n + "}": str(files["root"] / f"gains-{n}.toml") for n in GAINS})
+    subst.update({"{sweep:" + n + "}": str(files["root"] / f"sweep-{n}.toml") for n in SWEEPS})
     res = []
     for a in argv:
         for k, v in subst.items():

@@ -1,0 +1,43 @@
+"""maglev sweep without its optional dependency, and what a finished sweep leaves in --out."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+from helpers import REPO, HANG_GUARD_S, maglev
+
+
+def test_without_dask_the_command_says_how_to_install_it(tmp_path):
+    fake = tmp_path / "site" / "dask"
+    fake.mkdir(parents=True)
+    (fake / "__init__.py").write_text("raise ImportError(\"No module named 'dask'\")\n")
+    env = {**os.environ, "PYTHONPATH": str(tmp_path / "site")}
+    env.pop("MAGLEV_TRACEBACK", None)
+    r = subprocess.run([sys.executable, "-m", "tools.cli", "sweep", "smoke", "--out", str(tmp_path / "out")],
+                       cwd=REPO, capture_output=True, text=True, env=env, timeout=HANG_GUARD_S)
+    assert r.returncode == 2
+    assert r.stderr.splitlines() == ["maglev sweep: needs Dask distributed, which is not installed: "
+                                     "pip install 'maglev-ftdo[sweep]'"]
+    assert not (tmp_path / "out").exists()     # refused before anything was made
+
+
+def test_a_sweep_writes_its_outputs_and_a_rerun_replaces_them(reference, tmp_path):
+    spec, ref, out = reference
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["journal.jsonl", "runs.csv", "summary.json", "timing.json"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["points"] == summary["runs"] == 16 and summary["status"]["ok"] == 16
+    assert summary["swept"] == ["seed", "mass", "gamma", "sensor_noise_v"]
+    timing = json.loads((out / "timing.json").read_text())
+    assert timing["ran"] == 16 and timing["workers"] == 2 and timing["resumed"] == 0
+
+    again = tmp_path / "again"
+    maglev("sweep", spec, "--out", again, "--workers", 1, "--no-progress", "--format", "svg")
+    figures = sorted(p.name for p in again.glob("fig_sweep_*.svg"))
+    assert figures == ["fig_sweep_box.svg", "fig_sweep_gamma.svg", "fig_sweep_mass.svg",
+                       "fig_sweep_seed.svg", "fig_sweep_sensor_noise_v.svg"]
+    r = maglev("sweep", spec, "--out", again, "--workers", 1, "--no-progress", "--no-figures")
+    assert "removed the earlier run's" in r.stderr and "journal.jsonl" in r.stderr
+    assert not list(again.glob("fig_sweep_*")) and (again / "runs.csv").read_bytes() == ref
