@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import secrets
 import sys
 import time
@@ -195,6 +196,16 @@ def done_indices(journal):
 
 # ------------------------------------------------------------------------------ the engine
 
+_REPR = re.compile(r"""^[A-Za-z_][\w.]*\((['"])(.*)\1,?\)$""", re.S)
+
+
+def _remote_text(exc):
+    """The message of an error raised on a worker, without the repr dask wraps it in."""
+    text = message_of(exc)
+    m = _REPR.match(text)
+    return m.group(2) if m else text
+
+
 def _warm_up():
     import tools.experiment  # noqa: F401
 
@@ -244,9 +255,19 @@ class Engine:
             self.client = distributed.Client(self.cluster)
             if dashboard:
                 print(f"maglev sweep: dashboard at {self.client.dashboard_link}", flush=True)
-        # Each worker imports the experiment's modules now, so the first run of each is not charged
-        # for them (and a worker without the project fails here, with the import's own message).
-        self.client.run(_warm_up)
+        where = f"the cluster at {scheduler}" if scheduler else "the local cluster"
+        try:
+            self.client.wait_for_workers(1, timeout=CONNECT_TIMEOUT_S)
+            # Each worker imports the experiment's modules now, so that the first run of each is
+            # not charged for them, and a worker without this project fails here rather than per run.
+            self.client.run(_warm_up)
+        except TimeoutError:
+            self.close()
+            raise RuntimeError(f"no worker joined {where} in {CONNECT_TIMEOUT_S} s") from None
+        except Exception as exc:   # dask sends a worker's error back as Exception('ImportError("...")')
+            self.close()
+            raise RuntimeError(f"the workers of {where} cannot import this project ({_remote_text(exc)}): "
+                               f"install it on each with {INSTALL_HINT}") from None
         self.start_s = time.perf_counter() - t0
         self.distributed = distributed
 

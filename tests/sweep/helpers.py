@@ -66,7 +66,7 @@ class Cluster:
     """A real `dask scheduler` and `dask worker` processes on 127.0.0.1, each in its own session so
     that one worker (its nanny and its process) can be killed alone."""
 
-    def __init__(self, tmp, workers=2):
+    def __init__(self, tmp, workers=2, worker_env=None):
         self.file = Path(tmp) / "scheduler.json"
         self.procs = []
         self.scheduler = self._spawn("distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", "0",
@@ -75,15 +75,17 @@ class Cluster:
         import json
         self.address = json.loads(self.file.read_text())["address"]
         self.workers = [self._spawn("distributed.cli.dask_worker", "--scheduler-file", self.file, "--host",
-                                    "127.0.0.1", "--nthreads", "1", "--nworkers", "1", "--no-dashboard")
-                        for _ in range(workers)]
+                                    "127.0.0.1", "--nthreads", "1", "--nworkers", "1", "--no-dashboard",
+                                    env=worker_env) for _ in range(workers)]
         from distributed import Client
         with Client(self.address, timeout="30s") as c:
             c.wait_for_workers(workers, timeout=60)
 
-    def _spawn(self, module, *args):
-        p = subprocess.Popen([sys.executable, "-m", module, *map(str, args)], cwd=REPO, stdin=subprocess.DEVNULL,
-                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    def _spawn(self, module, *args, env=None):
+        # Not from the repository's folder: a worker imports the project as installed (or not at all).
+        p = subprocess.Popen([sys.executable, "-m", module, *map(str, args)], cwd=self.file.parent,
+                             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                             start_new_session=True, env=env)
         self.procs.append(p)
         return p
 

@@ -10,7 +10,7 @@ import signal
 import subprocess
 import sys
 
-from helpers import HANG_GUARD_S, REPO, journal_rows, maglev, wait_for
+from helpers import HANG_GUARD_S, REPO, Cluster, journal_rows, maglev, wait_for
 
 
 def test_one_worker_gives_the_same_runs_csv_as_two(reference, tmp_path):
@@ -106,3 +106,21 @@ def test_resume_of_a_finished_sweep_runs_nothing(reference, tmp_path):
     assert "16 runs were already recorded; ran 0" in r.stdout
     assert (copy / "journal.jsonl").read_bytes() == before
     assert (copy / "runs.csv").read_bytes() == ref
+
+
+def test_a_cluster_whose_workers_lack_the_project_is_refused_in_one_line(reference, tmp_path):
+    import os
+    site = tmp_path / "site" / "tools"
+    site.mkdir(parents=True)
+    (site / "__init__.py").write_text("raise ImportError(\"No module named 'tools'\")\n")
+    cluster = Cluster(tmp_path, workers=1, worker_env={**os.environ, "PYTHONPATH": str(tmp_path / "site")})
+    try:
+        r = maglev("sweep", reference[0], "--out", tmp_path / "out", "--scheduler", cluster.address,
+                   "--no-progress", check=False)
+    finally:
+        cluster.close()
+    assert r.returncode == 1, r.stderr
+    assert r.stderr.splitlines()[-1] == (f"maglev sweep: the workers of the cluster at {cluster.address} cannot "
+                                         "import this project (No module named 'tools'): install it on each with "
+                                         "pip install 'maglev-ftdo[sweep]'")
+    assert not (tmp_path / "out" / "journal.jsonl").read_text().splitlines()[1:]   # no run was recorded
