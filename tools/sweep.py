@@ -209,6 +209,7 @@ def _remote_text(exc):
 def _warm_up():
     import tools.experiment  # noqa: F401
 
+
 def _dask():
     try:
         import dask  # noqa: F401
