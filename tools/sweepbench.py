@@ -1,10 +1,11 @@
 """``maglev sweep SPEC --out DIR --bench``: what the engine costs and what a second worker buys.
 
-Three passes over the same points, in one process, one after the other (the machine's load should
-be the same for all three; the lead re-runs them on a quiet machine):
+Passes over the same points, one after the other in one session:
 
 1. direct: tools.experiment.run_experiment for each point in this process, no Dask;
-2. the sweep on a LocalCluster of 1 worker (DIR/bench-w1), 3. of N workers (default 2, DIR/bench-wN).
+2. the sweep on a LocalCluster of 1 worker (DIR/bench-w1), 3. of N workers (default 2, DIR/bench-wN);
+4. direct again. The direct figure is the mean of 1 and 4, so that a load that drifts during the
+   session (a shared machine) weighs on it as on the sweep passes between them.
 
 Each engine pass is timed from the first submission to the last row on disk (the cluster's start
 is reported beside it). Printed and written to DIR/bench.json: runs/s of each pass, the per-run
@@ -51,8 +52,8 @@ def bench(sweep, out, workers=None, scheduler=None, progress=True):
     n = len(sweep.points)
     print(f"maglev sweep --bench: {n} runs of {', '.join(sweep.controllers)} from {sweep.path}", flush=True)
     res = {"runs": n, "spec": str(sweep.path)}
-    res["direct_wall_s"] = direct(sweep.points)
-    print(f"  direct run_experiment: {n / res['direct_wall_s']:.2f} runs/s", flush=True)
+    before = direct(sweep.points)
+    print(f"  direct run_experiment: {n / before:.2f} runs/s", flush=True)
     csvs = {}
     for w in (1, many):
         folder = prepare_out_dir(out / f"bench-w{w}", replace=REMOVE, who="maglev sweep")
@@ -63,6 +64,11 @@ def bench(sweep, out, workers=None, scheduler=None, progress=True):
                         "runs_per_s": timing["runs_per_s"]}
         print(f"  sweep, {w} worker{'s' * (w > 1)}: {timing['runs_per_s']:.2f} runs/s "
               f"(cluster start {timing['cluster_start_s']:.2f} s, not counted)", flush=True)
+    after = direct(sweep.points)
+    print(f"  direct run_experiment again: {n / after:.2f} runs/s", flush=True)
+    res["direct_wall_s"] = (before + after) / 2
+    res["direct_passes_wall_s"] = [before, after]
+    res["direct_runs_per_s"] = n / res["direct_wall_s"]
     res["overhead_vs_direct"] = res["w1"]["wall_s"] / res["direct_wall_s"] - 1.0
     res[f"speedup_w{many}_vs_w1"] = res["w1"]["wall_s"] / res[f"w{many}"]["wall_s"]
     res["runs_csv_identical"] = csvs[1] == csvs[many]

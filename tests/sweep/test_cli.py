@@ -41,3 +41,14 @@ def test_a_sweep_writes_its_outputs_and_a_rerun_replaces_them(reference, tmp_pat
     r = maglev("sweep", spec, "--out", again, "--workers", 1, "--no-progress", "--no-figures")
     assert "removed the earlier run's" in r.stderr and "journal.jsonl" in r.stderr
     assert not list(again.glob("fig_sweep_*")) and (again / "runs.csv").read_bytes() == ref
+
+
+def test_bench_runs_every_pass_and_compares_the_two_runs_csv(tmp_path):
+    from helpers import write_spec
+    spec = write_spec(tmp_path, "[sweep]\nduration = 0.5\nseeds = 4\ncontrollers = [\"nftsmc1\"]\n")
+    r = maglev("sweep", spec, "--out", tmp_path / "b", "--bench", "--no-progress")
+    doc = json.loads((tmp_path / "b" / "bench.json").read_text())
+    assert doc["runs"] == 4 and doc["runs_csv_identical"] is True
+    assert len(doc["direct_passes_wall_s"]) == 2 and set(doc) >= {"w1", "w2", "overhead_vs_direct", "speedup_w2_vs_w1"}
+    assert (tmp_path / "b" / "bench-w1" / "runs.csv").read_bytes() == (tmp_path / "b" / "bench-w2" / "runs.csv").read_bytes()
+    assert "per-run overhead of the engine" in r.stdout.splitlines()[-1]
