@@ -1,16 +1,17 @@
 """``maglev sweep SPEC --out DIR --bench``: what the engine costs and what a second worker buys.
 
-Passes over the same points, one after the other in one session:
+Measured in one session on the same points (the lead re-runs it on a quiet machine):
 
-1. direct: tools.experiment.run_experiment for each point in this process, no Dask;
-2. the sweep on a LocalCluster of 1 worker (DIR/bench-w1), 3. of N workers (default 2, DIR/bench-wN);
-4. direct again. The direct figure is the mean of 1 and 4, so that a load that drifts during the
-   session (a shared machine) weighs on it as on the sweep passes between them.
+* **overhead**: on a LocalCluster of 1 worker, each point runs twice in turn: tools.experiment.
+  run_experiment in this process (direct), then submitted to the worker and waited for (the sweep's
+  run_point: serialization, scheduling, the row's return). Interleaving point by point makes a load
+  that drifts during the session weigh on both alike. ``overhead_vs_direct`` = worker time / direct
+  time - 1 (goal <= 10 %);
+* **throughput**: the whole sweep (journal and all) on a LocalCluster of 1 worker (DIR/bench-w1),
+  then of N (default 2, DIR/bench-wN): runs/s of each, ``speedup_wN_vs_w1`` (goal >= 1.7x on two
+  cores), and whether the two runs.csv are byte-identical. The clusters' start is reported apart.
 
-Each engine pass is timed from the first submission to the last row on disk (the cluster's start
-is reported beside it). Printed and written to DIR/bench.json: runs/s of each pass, the per-run
-overhead of the engine (1 worker against direct, goal <= 10 %), the speed-up of N workers against 1
-(goal >= 1.7x on two cores), and whether the two passes' runs.csv are byte-identical.
+Printed, and written to DIR/bench.json.
 """
 from __future__ import annotations
 
@@ -23,20 +24,37 @@ from firmware_py.params import GAIN_CLASSES
 from tools.outputs import REMOVE, atomic_write_text, prepare_out_dir
 
 
-def direct(points):
-    """Wall seconds of run_experiment over the points, serially in this process."""
-    from tools.experiment import run_experiment, RunAborted
+def direct(point):
+    """Wall seconds of run_experiment on one point, in this process."""
+    from tools.experiment import RunAborted, run_experiment
 
     t0 = time.perf_counter()
-    for p in points:
-        rig = rig_from_dict(p["rig"])
-        gains = {law: GAIN_CLASSES[law](**g) for law, g in p["gains"].items()}
-        try:
-            run_experiment(case=p["case"], controllers=tuple(p["controllers"]), duration=p["duration"], dt=p["dt"],
-                           seed=p["seed"], rig=rig, gains=gains, estimators=p["estimators"], figures=False)
-        except RunAborted:
-            pass   # a failed run costs what it cost, as in the sweep
+    rig = rig_from_dict(point["rig"])
+    gains = {law: GAIN_CLASSES[law](**g) for law, g in point["gains"].items()}
+    try:
+        run_experiment(case=point["case"], controllers=tuple(point["controllers"]), duration=point["duration"],
+                       dt=point["dt"], seed=point["seed"], rig=rig, gains=gains, estimators=point["estimators"],
+                       figures=False)
+    except RunAborted:
+        pass   # a failed run costs what it cost, as in the sweep
     return time.perf_counter() - t0
+
+
+def overhead(points):
+    """(direct seconds, worker seconds) over the points, interleaved on a 1-worker LocalCluster."""
+    from tools.sweep import Engine, run_point
+
+    engine = Engine(workers=1)
+    try:
+        d = w = 0.0
+        for p in points:
+            d += direct(p)
+            t0 = time.perf_counter()
+            engine.client.submit(run_point, p, pure=False).result()
+            w += time.perf_counter() - t0
+    finally:
+        engine.close()
+    return d, w
 
 
 def bench(sweep, out, workers=None, scheduler=None, progress=True):
@@ -52,24 +70,20 @@ def bench(sweep, out, workers=None, scheduler=None, progress=True):
     n = len(sweep.points)
     print(f"maglev sweep --bench: {n} runs of {', '.join(sweep.controllers)} from {sweep.path}", flush=True)
     res = {"runs": n, "spec": str(sweep.path)}
-    before = direct(sweep.points)
-    print(f"  direct run_experiment: {n / before:.2f} runs/s", flush=True)
+    d, w = overhead(sweep.points)
+    res.update(direct_wall_s=d, worker_wall_s=w, direct_runs_per_s=n / d, overhead_vs_direct=w / d - 1.0)
+    print(f"  run_experiment directly: {n / d:.2f} runs/s; the same points each submitted to 1 worker in "
+          f"turn: {n / w:.2f} runs/s", flush=True)
     csvs = {}
-    for w in (1, many):
-        folder = prepare_out_dir(out / f"bench-w{w}", replace=REMOVE, who="maglev sweep")
-        rows, timing = execute(sweep, folder, workers=w, progress=progress)
+    for k in (1, many):
+        folder = prepare_out_dir(out / f"bench-w{k}", replace=REMOVE, who="maglev sweep")
+        rows, timing = execute(sweep, folder, workers=k, progress=progress)
         finish(sweep, folder, rows, timing, figures=False)
-        csvs[w] = (folder / "runs.csv").read_bytes()
-        res[f"w{w}"] = {"wall_s": timing["wall_s"], "cluster_start_s": timing["cluster_start_s"],
+        csvs[k] = (folder / "runs.csv").read_bytes()
+        res[f"w{k}"] = {"wall_s": timing["wall_s"], "cluster_start_s": timing["cluster_start_s"],
                         "runs_per_s": timing["runs_per_s"]}
-        print(f"  sweep, {w} worker{'s' * (w > 1)}: {timing['runs_per_s']:.2f} runs/s "
+        print(f"  sweep, {k} worker{'s' * (k > 1)}: {timing['runs_per_s']:.2f} runs/s "
               f"(cluster start {timing['cluster_start_s']:.2f} s, not counted)", flush=True)
-    after = direct(sweep.points)
-    print(f"  direct run_experiment again: {n / after:.2f} runs/s", flush=True)
-    res["direct_wall_s"] = (before + after) / 2
-    res["direct_passes_wall_s"] = [before, after]
-    res["direct_runs_per_s"] = n / res["direct_wall_s"]
-    res["overhead_vs_direct"] = res["w1"]["wall_s"] / res["direct_wall_s"] - 1.0
     res[f"speedup_w{many}_vs_w1"] = res["w1"]["wall_s"] / res[f"w{many}"]["wall_s"]
     res["runs_csv_identical"] = csvs[1] == csvs[many]
     atomic_write_text(Path(out) / "bench.json", json.dumps(res, indent=2) + "\n")

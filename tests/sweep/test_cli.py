@@ -49,6 +49,6 @@ def test_bench_runs_every_pass_and_compares_the_two_runs_csv(tmp_path):
     r = maglev("sweep", spec, "--out", tmp_path / "b", "--bench", "--no-progress")
     doc = json.loads((tmp_path / "b" / "bench.json").read_text())
     assert doc["runs"] == 4 and doc["runs_csv_identical"] is True
-    assert len(doc["direct_passes_wall_s"]) == 2 and set(doc) >= {"w1", "w2", "overhead_vs_direct", "speedup_w2_vs_w1"}
+    assert set(doc) >= {"direct_wall_s", "worker_wall_s", "w1", "w2", "overhead_vs_direct", "speedup_w2_vs_w1"}
     assert (tmp_path / "b" / "bench-w1" / "runs.csv").read_bytes() == (tmp_path / "b" / "bench-w2" / "runs.csv").read_bytes()
     assert "per-run overhead of the engine" in r.stdout.splitlines()[-1]
