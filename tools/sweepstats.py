@@ -161,8 +161,8 @@ def summarize(sweep, rows):
         ctrls[law] = {"completed": len(ok), "failed": sum(r[f"{law}.status"] == "failed" for r in rows),
                       "metrics": {m: _stats([r[f"{law}.{m}"] for r in ok if r[f"{law}.{m}"] is not None])
                                   for m in metric_names(law)}}
-    doc = {"sweep": str(sweep.path), "digest": sweep.digest, "points": len(sweep.points), "runs": len(rows),
-           "status": status, "swept": list(sweep.axes), "controllers": ctrls}
+    doc = {"sweep": str(sweep.path), "digest": sweep.digest, "seed": sweep.seed, "points": len(sweep.points),
+           "runs": len(rows), "status": status, "swept": list(sweep.axes), "controllers": ctrls}
     bases = [b for b in sweep.controllers if b != control.PROPOSED]
     if control.PROPOSED in sweep.controllers and bases:
         doc["beats"] = {b: {m: _fraction([_compare(r, b, _beats_test(b, m)) for r in rows]) for m in (RMS2, CHAT)}

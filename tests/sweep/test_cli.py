@@ -28,7 +28,7 @@ def test_a_sweep_writes_its_outputs_and_a_rerun_replaces_them(reference, tmp_pat
     names = sorted(p.name for p in out.iterdir())
     assert names == ["journal.jsonl", "runs.csv", "summary.json", "timing.json"]
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["points"] == summary["runs"] == 16 and summary["status"]["ok"] == 16
+    assert summary["points"] == summary["runs"] == 16 and summary["status"]["ok"] == 16 and summary["seed"] == 5
     assert summary["swept"] == ["seed", "mass", "gamma", "sensor_noise_v"]
     timing = json.loads((out / "timing.json").read_text())
     assert timing["ran"] == 16 and timing["workers"] == 2 and timing["resumed"] == 0
