@@ -88,3 +88,21 @@ def test_an_engine_error_is_its_own_status(sweep):
     rows = rows_of(sweep, ["engine: worker died"] + [{law: ok(1.0, 1.0) for law in sweep.controllers}] * 3)
     assert rows[0]["status"] == "error" and rows[0]["proposed.cause"] == "engine: worker died"
     assert summarize(sweep, rows)["status"] == {"ok": 3, "failed": 0, "error": 1}
+
+
+def test_a_journal_torn_by_a_kill_keeps_its_whole_lines(tmp_path):
+    from tools.sweep import Journal
+    path = tmp_path / "journal.jsonl"
+    j = Journal(path, "abc", 3, resume=False)
+    j.add({"index": 0, "status": "ok"}, {"session": "s1"})
+    j.add({"index": 2, "status": "error"}, {"session": "s1"})
+    j.close()
+    whole = path.read_bytes()
+    path.write_bytes(whole + b'{"row": {"index": 1, "sta')      # the write a kill -9 cut short
+    again = Journal(path, "abc", 3, resume=True)
+    assert sorted(again.rows) == [0, 2] and path.read_bytes() == whole
+    from tools.sweep import done_indices
+    assert done_indices(again) == {0}                 # an engine error is run again
+    again.add({"index": 1, "status": "ok"}, {"session": "s2"})
+    again.close()
+    assert len(path.read_text().splitlines()) == 4
