@@ -39,6 +39,7 @@ SUBCOMMANDS = {
     "plot": ("tools.plot", "redraw a finished experiment's figures from its CSV logs and metrics.json"),
     "pil": ("tools.pil", "processor-in-the-loop: the firmware on MicroPython (stand-in or a board) against the emulator"),
     "firmware": ("tools.firmware_cmd", "build the files a MicroPython board needs (maglev firmware bundle ...)"),
+    "sweep": ("tools.sweep", "Monte Carlo and gain sweeps of the experiment on Dask (local cluster or --scheduler)"),
 }
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import fnmatch
+import functools
 import os
 import signal
 import sys
@@ -40,6 +41,7 @@ KINDS = {
     "mat": ("*.mat",),
     "runs": ("runs.csv",),
     "summary": ("summary.json",),
+    "journal": ("journal.jsonl",),
 }
 REMOVE = "remove"    # a deterministic simulation can be run again: replace what it left, say so
 REFUSE = "refuse"    # a rig measurement cannot: keep it unless --force
@@ -243,8 +245,10 @@ def software_provenance():
             "python": platform.python_version(), "numpy": numpy.__version__}
 
 
+@functools.lru_cache(maxsize=1)
 def _git_commit():
-    """HEAD of the checkout the package runs from, or None (an installed wheel, no git)."""
+    """HEAD of the checkout the package runs from, or None (an installed wheel, no git). Asked once
+    per process: a sweep's worker runs thousands of experiments."""
     import subprocess
 
     try:
