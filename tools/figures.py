@@ -69,7 +69,9 @@ def _sorted(logs):
     return [law for law in ORDER if law in logs] + [law for law in logs if law not in ORDER]
 
 
-class _Saver:
+class FigureSaver:
+    """save(fig, stem): lay out, write stem.FMT in each format, close; ``files`` lists what it wrote."""
+
     def __init__(self, plt, out, fmt):
         self.plt, self.out, self.fmts, self.files = plt, str(out), _formats(fmt), []
 
@@ -88,7 +90,7 @@ class _Saver:
 def plot_experiment(out_dir, logs, metrics, case, fmt="png"):
     """Figs 12-16 of one experiment from its logs ({law: (N, 10) array, columns LOG_COLUMNS}) and its
     metrics.json object; returns the paths written."""
-    save = _Saver(_pyplot(), out_dir, fmt)
+    save = FigureSaver(_pyplot(), out_dir, fmt)
     plt = save.plt
     laws = _sorted(logs)
     any_log = logs[laws[0]]
@@ -204,7 +206,7 @@ def plot_experiment(out_dir, logs, metrics, case, fmt="png"):
 def plot_robot(out_dir, logs, fmt="png", window_start=1.0):
     """Figs 3-9 of the arm simulation from tools.robot.simulate's logs ({law: dict of arrays});
     returns the paths written."""
-    save = _Saver(_pyplot(), out_dir, fmt)
+    save = FigureSaver(_pyplot(), out_dir, fmt)
     plt = save.plt
     laws = _sorted(logs)
 
@@ -311,7 +313,7 @@ def plot_jitter(out_dir, result, fmt="png"):
     """``jitter_hist``: the period error, compute and I/O time histograms of a jitter.json object
     (``histograms_us``, non-empty bins of the loop's fixed-width counts), each re-binned to at most
     HIST_STEPS steps over its occupied range and drawn as one filled step outline on log counts."""
-    save = _Saver(_pyplot(), out_dir, fmt)
+    save = FigureSaver(_pyplot(), out_dir, fmt)
     fig, axes = save.plt.subplots(3, 1, figsize=(8, 8))
     for ax, (key, summary, name) in zip(axes, JITTER_PANELS):
         h, s = result["histograms_us"][key], result[summary]
@@ -345,7 +347,7 @@ def plot_jitter(out_dir, result, fmt="png"):
 def plot_sweep(out_dir, result, fmt="png"):
     """``sweep``: stage-2 RMS error and chattering of each controller against the injected jitter's
     spread, from a sweep.json object (tools.jitter.sweep)."""
-    save = _Saver(_pyplot(), out_dir, fmt)
+    save = FigureSaver(_pyplot(), out_dir, fmt)
     x = np.asarray(result["spreads_us"], dtype=float)
     fig, ax = save.plt.subplots(1, 2, figsize=(11, 4))
     for law in _sorted(result["controllers"]):

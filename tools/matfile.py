@@ -111,7 +111,10 @@ def write_mat(path, tables: dict, doc: dict) -> None:
         fields, legend = {}, []
         n = None
         for header, values in table.items():
-            a = np.asarray(values, dtype=float).reshape(-1, 1)
+            try:
+                a = np.asarray(values, dtype=float).reshape(-1, 1)
+            except (TypeError, ValueError):   # a text column (a sweep's status and cause): N x 1 cell
+                a = np.array(["" if v is None else str(v) for v in values], dtype=object).reshape(-1, 1)
             if n is not None and len(a) != n:
                 raise ValueError(f"MAT table {name}: column {header!r} has {len(a)} rows, the others {n}")
             n = len(a)

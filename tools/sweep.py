@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 
 from tools.cli import UsageError, message_of, positive_int, run_started
-from tools.outputs import REMOVE, atomic_write_text, prepare_out_dir
+from tools.outputs import REMOVE, atomic_write_text, chosen_formats, format_option, prepare_out_dir
 from tools.sweepspec import experiment_command, inputs_of, load_sweep, point_files
 
 JOURNAL = "journal.jsonl"
@@ -54,7 +54,8 @@ def add_arguments(p):
                       help="write point INDEX's rig and gains files in --out and print its maglev experiment command")
     mode.add_argument("--bench", action="store_true",
                       help="measure runs/s with 1 and 2 workers and the overhead against run_experiment")
-    p.add_argument("--format", choices=("png", "svg", "pdf"), default="png", help="figure format (default png)")
+    p.add_argument("--format", type=format_option(), metavar="FMT[,FMT]",
+                   help="png, svg, pdf (figures) and mat (runs.mat), comma-separated (default png)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -369,8 +370,9 @@ def export_point(sweep, index, out):
     return 0
 
 
-def finish(sweep, out, rows, timing, *, figures=True, fmt="png", who="maglev sweep"):
-    """Write runs.csv, summary.json, the figures and timing.json from the journal's rows."""
+def finish(sweep, out, rows, timing, *, fmt=("png",), mat=False, who="maglev sweep"):
+    """Write runs.csv, summary.json, the figures in each of ``fmt``, runs.mat (``mat``) and timing.json
+    from the journal's rows."""
     from tools.outputs import deferred_interrupt
     from tools.sweepstats import format_summary, summarize, write_runs_csv
 
@@ -379,9 +381,14 @@ def finish(sweep, out, rows, timing, *, figures=True, fmt="png", who="maglev swe
     with deferred_interrupt(who=who):
         write_runs_csv(Path(out) / "runs.csv", ordered, sweep)
         atomic_write_text(Path(out) / "summary.json", json.dumps(summary, indent=2) + "\n")
-        if figures:
+        if fmt:
             from tools.sweepstats import plot_sweep
             plot_sweep(out, sweep, ordered, fmt)
+        if mat:
+            from tools.matfile import write_mat
+            from tools.sweepstats import columns
+            write_mat(Path(out) / "runs.mat", {"runs": {c: [r.get(c) for r in ordered] for c in columns(sweep)}},
+                      summary)
         atomic_write_text(Path(out) / "timing.json", json.dumps(timing, indent=2) + "\n")
     return summary, format_summary(summary)
 
@@ -389,6 +396,7 @@ def finish(sweep, out, rows, timing, *, figures=True, fmt="png", who="maglev swe
 def main(args):
     sweep = load_sweep(args.spec)
     _check_engine_args(args)
+    figure_formats, mat = chosen_formats(args.format, args.no_figures)
     if args.export is not None:
         return export_point(sweep, args.export, args.out)
     _dask()
@@ -414,12 +422,13 @@ def main(args):
         raise
     if timing["resumed"]:
         print(f"maglev sweep: {timing['resumed']} runs were already recorded; ran {timing['ran']}", flush=True)
-    summary, table = finish(sweep, args.out, rows, timing, figures=not args.no_figures, fmt=args.format)
+    summary, table = finish(sweep, args.out, rows, timing, fmt=figure_formats, mat=mat)
     print(table)
     lost = [r["index"] for r in rows.values() if r["status"] == ENGINE_ERROR]
     failed = sum(r["status"] == "failed" for r in rows.values())
     rate = f", {timing['runs_per_s']:.2f} runs/s" if timing["runs_per_s"] else ""
-    print(f"wrote {Path(args.out) / 'runs.csv'}, summary.json{'' if args.no_figures else ', figures'} "
+    extra = (", figures" if figure_formats else "") + (", runs.mat" if mat else "")
+    print(f"wrote {Path(args.out) / 'runs.csv'}, summary.json{extra} "
           f"in {timing['wall_s']:.1f} s{rate}; {failed} of {len(rows)} runs failed (runs.csv: status, cause)")
     if lost:
         print(f"maglev sweep: the engine lost {len(lost)} runs (first: point {lost[0]}); --resume runs them "

@@ -78,7 +78,7 @@ def bench(sweep, out, workers=None, scheduler=None, progress=True):
     for k in (1, many):
         folder = prepare_out_dir(out / f"bench-w{k}", replace=REMOVE, who="maglev sweep")
         rows, timing = execute(sweep, folder, workers=k, progress=progress)
-        finish(sweep, folder, rows, timing, figures=False)
+        finish(sweep, folder, rows, timing, fmt=())
         csvs[k] = (folder / "runs.csv").read_bytes()
         res[f"w{k}"] = {"wall_s": timing["wall_s"], "cluster_start_s": timing["cluster_start_s"],
                         "runs_per_s": timing["runs_per_s"]}

@@ -23,7 +23,6 @@ from __future__ import annotations
 import csv
 import math
 import re
-from pathlib import Path
 
 import numpy as np
 
@@ -208,13 +207,13 @@ def _safe(name):
     return re.sub(r"[^A-Za-z0-9_-]+", "-", name).strip("-")
 
 
-def plot_sweep(out, sweep, rows, fmt="png"):
-    """fig_sweep_box.FMT (a box per controller, a panel per metric) and, per swept axis,
+def plot_sweep(out, sweep, rows, fmt=("png",)):
+    """In each figure format of ``fmt``: fig_sweep_box.FMT (a box per controller, a panel per metric) and, per swept axis,
     fig_sweep_<axis>.FMT (each metric against that axis)."""
-    from tools.figures import COLOURS, LABELS, _check_fmt, _pyplot
+    from tools.figures import COLOURS, LABELS, FigureSaver, _pyplot
 
-    _check_fmt(fmt)
     plt = _pyplot()
+    save = FigureSaver(plt, out, fmt)
     laws = list(sweep.controllers)
     data = {m: {law: [r[f"{law}.{m}"] for r in rows if _ok(r, law, m)] for law in laws} for m in FIGURE_METRICS}
     metrics = [m for m in FIGURE_METRICS if any(data[m][law] for law in laws)]
@@ -232,14 +231,12 @@ def plot_sweep(out, sweep, rows, fmt="png"):
         ax.set_title(m, fontsize=9)
         ax.grid(True, alpha=0.3)
     fig.suptitle(f"{len(rows)} runs of {sweep.path.name}", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(Path(out) / f"fig_sweep_box.{fmt}")
-    plt.close(fig)
+    save(fig, "fig_sweep_box")
     for axis in sweep.axes:
-        _plot_axis(plt, out, axis, laws, metrics, rows, fmt, COLOURS, LABELS)
+        _plot_axis(plt, save, axis, laws, metrics, rows, COLOURS, LABELS)
 
 
-def _plot_axis(plt, out, axis, laws, metrics, rows, fmt, colours, labels):
+def _plot_axis(plt, save, axis, laws, metrics, rows, colours, labels):
     values = [r[axis] for r in rows]
     numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
     cats = None if numeric else sorted({str(v) for v in values})
@@ -261,9 +258,7 @@ def _plot_axis(plt, out, axis, laws, metrics, rows, fmt, colours, labels):
         ax.set_title(m, fontsize=9)
         ax.grid(True, alpha=0.3)
     axs[0][0].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(Path(out) / f"fig_sweep_{_safe(axis)}.{fmt}")
-    plt.close(fig)
+    save(fig, f"fig_sweep_{_safe(axis)}")
 
 
 def _axis_scale(ax, metric, values):
