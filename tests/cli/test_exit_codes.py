@@ -150,6 +150,8 @@ SWEEP = ["sweep", "--no-progress", "--no-figures"]
 for s in (k for k in SWEEPS if k != "good"):
     case(f"sweep-{s}", *SWEEP, "{sweep:" + s + "}", "--out", "{out}")
 case("sweep-missing", *SWEEP, "no-such-sweep", "--out", "{out}")
+case("sweep-format-unknown", "sweep", "--no-progress", "{sweep:good}", "--format", "png,jpg", "--out", "{out}")
+case("sweep-no-figures-with-a-figure-format", *SWEEP, "{sweep:good}", "--format", "svg", "--out", "{out}")
 case("sweep-workers-zero", *SWEEP, "{sweep:good}", "--workers", "0", "--out", "{out}")
 case("sweep-workers-and-scheduler", *SWEEP, "{sweep:good}", "--workers", "2", "--scheduler", "tcp://127.0.0.1:8786",
      "--out", "{out}")
