@@ -43,6 +43,10 @@ Work that allocates (draining the log ring, a progress line) goes into ``slack(k
 after the slot's write and its statistics, outside the timed section, and only when at least
 ``slack_guard`` seconds remain before the next deadline.
 
+``errors`` (optional): an indexable of doubles, e.g. shared memory a live view reads from another
+process (tools.scope). Slot k's period error is stored at ``errors[k % len(errors)]``: one store per
+slot, so the view sees every slot's lateness, the late ones included, without the loop calling out.
+
 This module's loop uses plain classes, floats and ``array`` only, so it runs on MicroPython given a
 clock and a sleep (e.g. ``lambda: time.ticks_us()*1e-6``); ``realtime_setup`` and ``cpu_time``
 are host-side (CPython on Linux) and are not called on the step path.
@@ -233,7 +237,7 @@ class Executive:
     """
 
     def __init__(self, body, period, clock=None, sleep=None, wait=SLEEP, overrun=SKIP, margin=200e-6,
-                 stats=None, slack=None, slack_guard=100e-6, disable_gc=True, prefetch_lead=0.0):
+                 stats=None, slack=None, slack_guard=100e-6, disable_gc=True, prefetch_lead=0.0, errors=None):
         if not (period > 0.0):
             raise ValueError("Executive period must be > 0 s, got %r" % (period,))
         if not (0.0 <= prefetch_lead < period):
@@ -254,6 +258,9 @@ class Executive:
         self.stats = stats if stats is not None else TimingStats(period)
         self.slack = slack
         self.slack_guard = slack_guard
+        if errors is not None and len(errors) < 1:
+            raise ValueError("Executive errors needs at least one slot")
+        self.errors = errors
         # A body with prefetch(t) (ControlPeriod over a realtime link) starts its sensor conversion
         # this long before each deadline, so the answer's round trip overlaps the wait, not the period.
         self.prefetch_lead = prefetch_lead
@@ -334,6 +341,8 @@ class Executive:
         k = self.k
         pre = self.prefetch
         lead = self.prefetch_lead
+        errs = self.errors
+        nerrs = len(errs) if errs is not None else 0
         while k < end_k and not self._stop:
             deadline = t0 + k * P
             now = clock()
@@ -368,6 +377,8 @@ class Executive:
                     break
                 deadline = t0 + k * P
                 err = now - deadline
+            if errs is not None:
+                errs[k % nerrs] = err
             if io is not None:
                 io.acc = 0.0
             step(k * P)

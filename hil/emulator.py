@@ -24,6 +24,10 @@ The loop never blocks: it waits in one select on the link, the signal pipe and (
 slow) the link's writability, with a timeout at the next thing due (watchdog, delayed frames,
 status, the idle catch-up of the realtime plant). Events are JSON lines on the log stream; a failed
 event write is counted, never fatal.
+
+Truth tap (optional, ``tap=hil.tap.UdpTap``): the plant's truth as a JSON datagram at most every
+``tap_every_s`` of wall time, sent at the end of a loop turn, after the turn's answers have gone out;
+the socket never blocks and its failures are counted (``tap`` in the exit event).
 """
 from __future__ import annotations
 
@@ -52,7 +56,8 @@ class Emulator:
     """The rig behind a link. make_rig(case) -> MaglevRig (a CASE control message rebuilds it)."""
 
     def __init__(self, make_rig, link, *, case: int = 1, mode: str = "lockstep", watchdog_s: float = 0.1,
-                 faults: Faults | None = None, linger_s: float = 2.0, log=None, clock=time.monotonic):
+                 faults: Faults | None = None, linger_s: float = 2.0, log=None, clock=time.monotonic,
+                 tap=None, tap_every_s: float = 0.005):
         if mode not in ("lockstep", "realtime"):
             raise ValueError(f"mode {mode!r}: must be lockstep or realtime")
         self.make_rig = make_rig
@@ -79,6 +84,9 @@ class Emulator:
         self.counts = {"ignored": 0, "rejected": 0, "busy_refused": 0, "events_lost": 0, "conversions": 0}
         self._busy = False            # FLAG_BUSY for the next Status only
         self._status_due = 0.0
+        self.tap = tap
+        self.tap_every_s = tap_every_s
+        self._tap_due = 0.0
         self.pacer.reset(clock())
         self._last_flags = self.flags()   # a Status goes out when they change
 
@@ -316,6 +324,11 @@ class Emulator:
         if self._last_flags != self.flags() & ~wire.FLAG_BUSY:
             self.send_status()
         self.link.flush(now)
+        if self.tap is not None and now >= self._tap_due:
+            self._tap_due = now + self.tap_every_s
+            tr = self.rig.truth
+            self.tap.send({"timestamp": tr.t, "h_true": tr.h, "h_dot_true": tr.h_dot, "u_applied": tr.u_applied,
+                           "Delta_true": tr.delta_true, "disturbance": tr.d})
 
     def run(self, wake_fd=None) -> str:
         """Serve until a signal (a byte on wake_fd), or the peer left for longer than linger_s.
@@ -373,8 +386,9 @@ class Emulator:
             link.flush(clock() + 3600.0)
         except (PeerGone, OSError):
             pass
+        tap = {"tap": dict(self.tap.counts)} if self.tap is not None else {}
         self.log("exit", reason=reason, rx=dict(link.stats), tx=dict(link.tx_stats), faults=self.faults.counts,
-                 watchdog_trips=self.watchdog_trips, peer_errors=link.peer_errors(), **self.counts)
+                 watchdog_trips=self.watchdog_trips, peer_errors=link.peer_errors(), **tap, **self.counts)
         return reason
 
     def _peer_gone(self, exc, wake_fd=None) -> str | None:

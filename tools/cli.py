@@ -37,6 +37,7 @@ SUBCOMMANDS = {
     "bench": ("tools.bench", "benchmark the controller step, the experiment and the links; write JSON"),
     "estimators": ("tools.estimators", "choose each controller's velocity estimator by one procedure (maglev estimators scan)"),
     "plot": ("tools.plot", "redraw a finished experiment's figures from its CSV logs and metrics.json"),
+    "scope": ("tools.scope", "the live scope of a run or of the emulator's truth (UDP JSON stream, PlotJuggler-readable)"),
 }
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130

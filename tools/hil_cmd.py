@@ -22,6 +22,7 @@ import subprocess
 import sys
 import time
 
+from tools import scope
 from tools.cli import UsageError, dt_s, positive_int, seed
 
 
@@ -53,6 +54,11 @@ def add_arguments(parser) -> None:
                    help="realtime: skip the best-effort SCHED_FIFO (priority 70) and mlockall of the emulator")
     p.add_argument("--linger", type=float, default=2.0, metavar="S",
                    help="after the peer closes the port, wait this long for a new one before exiting (default 2)")
+    p.add_argument("--tap", nargs="?", const=scope.tap_url(f"udp://127.0.0.1:{scope.HIL_PORT}"),
+                   type=scope.tap_url, metavar="URL",
+                   help=f"publish the plant's truth (h, u applied, Delta true) as JSON datagrams to udp://HOST:PORT"
+                        f"[?rate=HZ] (default udp://127.0.0.1:{scope.HIL_PORT}, {scope.RATE_HZ:g}/s of wall time): "
+                        "for `maglev scope --hil` or PlotJuggler")
     _add_soak(sub)
 
 
@@ -104,6 +110,7 @@ def main(args) -> int:
     from hil import emulator
     from hil.faults import Faults, parse_fault_spec
     from hil.links import open_link
+    from hil.tap import UdpTap
 
     if not (1e-6 <= args.plant_dt <= args.dt):
         raise UsageError(f"--plant-dt {args.plant_dt}: must be in [1e-6, --dt] s")
@@ -127,17 +134,21 @@ def main(args) -> int:
     except ValueError as exc:
         raise UsageError(str(exc)) from exc
     emu = None
+    tap = UdpTap(args.tap.address) if args.tap is not None else None
     try:
         if args.mode == "realtime" and not args.no_rt:
             # Not pinned: a controller spinning on its own pinned CPU must not starve its emulator.
             realtime_setup(priority=70, cpu=None)
         emu = emulator.Emulator(make_rig, link, case=args.case, mode=args.mode,
                                 watchdog_s=args.watchdog_periods * args.dt, faults=faults,
-                                linger_s=args.linger, log=sys.stderr)
+                                linger_s=args.linger, log=sys.stderr, tap=tap,
+                                tap_every_s=1.0 / args.tap.rate_hz if tap is not None else 0.0)
         print(json.dumps({"daq": link.url}), flush=True)
         emu.run(wake_fd=wake)
     finally:
         link.close()
+        if tap is not None:
+            tap.close()
     return 1 if emu is not None and emu.counts["events_lost"] else 0
 
 

@@ -22,6 +22,10 @@ Rows the control process overwrote before the writer took them are counted (``ro
 dropped silently. A full disk (ENOSPC) or the file-size limit (EFBIG; SIGXFSZ is ignored so that the
 write fails instead of killing the writer) truncates the file back to its last whole row and stops
 the writing; ``poll()`` then returns the error, which names the file.
+
+After the rows the map holds one double per row slot, ``period_errors``, which the executive fills
+with each slot's lateness when a live view is on (tools.scope). ``spawn_reader`` starts such a view's
+publisher beside the writer, on the same map: it only reads, so the writer's slots stay the writer's.
 """
 from __future__ import annotations
 
@@ -46,6 +50,19 @@ _HEAD = 8 * _SLOTS     # the counter slots, then the rows
 HEADER = ",".join(f"{c} [{u}]" for c, u in zip(LOG_COLUMNS, LOG_UNITS)) + "\n"
 
 
+def shared_size(capacity_rows):
+    """Bytes of the shared map: the counter slots, the rows, one period error per row slot."""
+    return _HEAD + 8 * (NCOL + 1) * capacity_rows
+
+
+def shared_views(buf, capacity_rows):
+    """(counter as int64, rows as doubles, period errors as doubles) over a map of shared_size bytes."""
+    mv = memoryview(buf)
+    rows_end = _HEAD + 8 * NCOL * capacity_rows
+    return (mv[:_HEAD].cast("q"), mv[_HEAD:rows_end].cast("d"),
+            mv[rows_end:rows_end + 8 * capacity_rows].cast("d"))
+
+
 def format_rows(values, nrows):
     """CSV text of ``nrows`` rows from a flat sequence of doubles: repr reads back to the same double."""
     r = repr
@@ -60,7 +77,7 @@ class LogStream:
         if capacity_rows < 1:
             raise ValueError(f"log stream {path}: the ring needs at least one row, got {capacity_rows}")
         self.path = os.fspath(path)
-        size = _HEAD + 8 * NCOL * capacity_rows
+        size = shared_size(capacity_rows)
         # Opened here, so that a file that cannot be written is refused at once, by name.
         try:
             fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
@@ -89,14 +106,17 @@ class LogStream:
                     os.close(status_w)
             except OSError as exc:
                 raise OSError(f"cannot start the log writer for {self.path}: {exc.strerror or exc}") from None
-        finally:
-            os.close(fd)
+        except BaseException:
             if mem >= 0:
                 os.close(mem)
+            raise
+        finally:
+            os.close(fd)
+        self._mem = mem               # kept for spawn_reader until close()
+        self.capacity = capacity_rows
         os.set_blocking(self._status_r, False)
-        mv = memoryview(self._map)
-        self._counter = mv[:_HEAD].cast("q")
-        self.ring = LogRing(capacity_rows, buffer=mv[_HEAD:].cast("d"), counter=self._counter)
+        self._counter, rows, self.period_errors = shared_views(self._map, capacity_rows)
+        self.ring = LogRing(capacity_rows, buffer=rows, counter=self._counter)
         self.error = None
         self._status = b""
         self._stats = None
@@ -108,11 +128,21 @@ class LogStream:
             if self._read_status(block_until=deadline) or time.monotonic() >= deadline:
                 self._proc.kill()
                 self._proc.wait()
+                os.close(self._mem)
                 raise OSError(f"the log writer for {self.path} did not start within {READY_S:g} s")
 
     @property
     def pid(self):
         return self._proc.pid
+
+    def spawn_reader(self, argv, **popen):
+        """Start a process that reads the ring beside the writer: ``argv`` + the map's memfd, the
+        ring's capacity and this process's pid (so that it can stop when we die). It must not write
+        the map; stopping it is the caller's."""
+        if self._stats is not None:
+            raise ValueError(f"log stream {self.path} is closed")
+        return subprocess.Popen([*argv, str(self._mem), str(self.capacity), str(os.getpid())],
+                                pass_fds=(self._mem,), stdin=subprocess.DEVNULL, **popen)
 
     def poll(self):
         """None while the writer is writing; otherwise one line saying why it is not. Never blocks:
@@ -161,6 +191,7 @@ class LogStream:
         """Let the writer drain the ring, fsync and exit; its counts. Idempotent."""
         if self._stats is not None:
             return self._stats
+        os.close(self._mem)
         os.close(self._ctl_w)     # rows are published by commit() only: a half-filled row stays out
         deadline = time.monotonic() + timeout
         finished = False
@@ -194,12 +225,9 @@ class LogStream:
 class _Writer:
     def __init__(self, mem, fd, ctl, status, capacity, parent, path):
         self.fd, self.ctl, self.status, self.capacity, self.parent, self.path = fd, ctl, status, capacity, parent, path
-        size = _HEAD + 8 * NCOL * capacity
-        self.map = mmap.mmap(mem, size)
+        self.map = mmap.mmap(mem, shared_size(capacity))
         os.close(mem)
-        mv = memoryview(self.map)
-        self.counter = mv[:_HEAD].cast("q")
-        self.rows = mv[_HEAD:].cast("d")
+        self.counter, self.rows, _ = shared_views(self.map, capacity)
         self.drained = 0
         self.lost = 0
         self.written = 0
@@ -286,14 +314,11 @@ class _Writer:
         os.close(self.fd)
 
 
-def _writer_main(argv):
-    # Ctrl-C reaches the whole foreground group; the writer stops when the control process does.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+def yield_to_the_loop():
+    """For a helper process of the control loop (the writer, a live view's publisher): inherited
+    SCHED_FIFO or a pinned CPU belong to the loop, not to its helpers; and a helper has the ring's
+    seconds of slack where the loop has none, so it yields to it."""
     try:
-        # Inherited SCHED_FIFO or a pinned CPU belong to the control loop, not to its log; and the
-        # writer has the ring's seconds of slack where the loop has none, so it yields to it.
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
         os.sched_setaffinity(0, range(os.cpu_count() or 1))
     except (OSError, AttributeError):
@@ -302,6 +327,14 @@ def _writer_main(argv):
         os.nice(10)
     except OSError:
         pass
+
+
+def _writer_main(argv):
+    # Ctrl-C reaches the whole foreground group; the writer stops when the control process does.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    yield_to_the_loop()
     mem, fd, ctl, status, capacity, parent = (int(a) for a in argv[:6])
     try:
         _Writer(mem, fd, ctl, status, capacity, parent, argv[6]).run()

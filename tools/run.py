@@ -23,6 +23,10 @@ stuck sensor), a fault the rig reports (its watchdog, a frozen sensor), a DAQ er
 could not be written (a full disk) also writes the outputs recorded so far, then fails with one
 line (exit 1).
 
+``--scope`` opens the live scope (tools.scope) beside the run, ``--tap`` publishes its stream without
+a window (for PlotJuggler): a process of their own reads the log's shared ring, so the period does
+no more than store its period error in a slot beside it.
+
 On a DAQ without a truth channel (a real card) the logs' h_true column is NaN, and the metrics and
 figures use the measured position instead (metrics.json says so in "error_source").
 
@@ -44,6 +48,7 @@ from firmware_py.executive import CATCHUP, SKIP, SLEEP, SPIN, Executive, TimingS
 from firmware_py.params import TABLE2, MaglevModel, make_maglev_controller
 from firmware_py.period import NCOL, ControlPeriod, LogRing, SafetyTrip, stuck_periods
 from firmware_py.reference import Reference
+from tools import scope
 from tools.cli import UsageError, daq_url, run_started, seed
 from tools.estimators import DEFAULT_ESTIMATORS, parse_estimator_option
 from tools.gains import load_gains
@@ -93,6 +98,7 @@ def add_arguments(p):
     p.add_argument("--format", choices=("png", "svg", "pdf"), default="png", help="figure format (default png)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--force", action="store_true", help="replace the outputs an earlier run left in --out")
+    scope.add_run_arguments(p)
 
 
 def run_seconds(text):
@@ -132,8 +138,9 @@ class Session:
 
     def __init__(self, daq_url, law=control.PROPOSED, case=1, rate=1000.0, wait=SLEEP, overrun=SKIP,
                  margin=200e-6, rig=None, seed=0, duration=None, gains=None, log_path=None, progress=None,
-                 estimator=None, prefetch=500e-6):
-        """``log_path``: stream the log there (tools.logstream); None keeps only a short ring (jitter)."""
+                 estimator=None, prefetch=500e-6, tap=None):
+        """``log_path``: stream the log there (tools.logstream); None keeps only a short ring (jitter).
+        ``tap``: a tools.scope.Target to publish the live stream to (needs ``log_path``)."""
         self.url = daq_url
         self.seed = seed
         self.law = law
@@ -144,6 +151,7 @@ class Session:
         self.progress = progress
         self.stream = None
         self.log_stats = None
+        self.tap = None
         model = MaglevModel(u_max=self.rig.safety.u_max_v)
         self.ctrl = make_maglev_controller(law, self.dt, gains=gains, model=model)
         # case/seed/dt only where the backend takes them (an emulator), never to a real card.
@@ -172,8 +180,13 @@ class Session:
             self.prefetch = prefetch if getattr(self.daq, "realtime", False) else 0.0
             self.exe = Executive(self.period, self.dt, wait=wait, overrun=overrun, margin=margin,
                                  stats=TimingStats(self.dt), slack=slack, slack_guard=300e-6,
-                                 prefetch_lead=self.prefetch)
+                                 prefetch_lead=self.prefetch,
+                                 errors=self.stream.period_errors if tap is not None else None)
+            if tap is not None:
+                self.tap = scope.Tap(self.stream, self.dt, tap)
         except BaseException:
+            if self.tap is not None:
+                self.tap.stop()
             if self.stream is not None:
                 self.stream.close()
             self.daq.close()
@@ -225,6 +238,8 @@ class Session:
                 except (drivers.DaqError, OSError) as exc:
                     if self.error is None:
                         self.error = exc
+            if self.tap is not None:
+                self.tap.stop()
             if self.stream is not None:
                 self.log_stats = self.stream.close()
                 if self.log_stats["error"] and self.error is None:
@@ -265,6 +280,8 @@ class Session:
                  events=self.events(), estimator=self.estimator, prefetch_us=self.prefetch * 1e6)
         if self.log_stats is not None:
             d.update(log_rows_written=self.log_stats["rows_written"], log_rows_lost=self.log_stats["rows_lost"])
+        if self.tap is not None:
+            d["tap"] = self.tap.counts
         # The I/O time's histogram itself (non-empty bins), where a link's lateness shows its shape.
         io = self.exe.stats.io
         edges, counts = io.edges_counts()
@@ -353,16 +370,24 @@ def main(args):
     gains = load_gains(args.gains)
     rig = load_rig(args.rig)
     estimator = estimator_arg(args.estimator, args.controller)
+    tap = scope.run_target(args)
     out = prepare_out_dir(args.out, force=args.force, replace=REFUSE, who="maglev run")
-    s = Session(args.daq, law=args.controller, case=args.case, rate=args.rate, wait=args.wait,
-                overrun=args.overrun, margin=args.spin_margin_us * 1e-6, rig=rig, seed=args.seed,
-                duration=args.duration, gains=gains[args.controller], log_path=out / f"{args.controller}.csv",
-                progress=Progress(), estimator=estimator, prefetch=args.prefetch_us * 1e-6)
-    run_started()
-    until = f"for {args.duration:g} s" if args.duration else "until Ctrl-C"
-    print(f"maglev run: {args.controller} on {args.daq} at {args.rate:g} Hz ({args.wait}, {args.overrun}) {until}",
-          file=sys.stderr, flush=True)
-    s.run(rt=not args.no_rt, priority=args.priority, cpu=args.cpu)
+    # The window first, before the rig is opened: it is up when the first period runs, and a missing
+    # display is refused before anything starts.
+    viewer = scope.Viewer(tap.port) if args.scope else None
+    try:
+        s = Session(args.daq, law=args.controller, case=args.case, rate=args.rate, wait=args.wait,
+                    overrun=args.overrun, margin=args.spin_margin_us * 1e-6, rig=rig, seed=args.seed,
+                    duration=args.duration, gains=gains[args.controller], log_path=out / f"{args.controller}.csv",
+                    progress=Progress(), estimator=estimator, prefetch=args.prefetch_us * 1e-6, tap=tap)
+        run_started()
+        until = f"for {args.duration:g} s" if args.duration else "until Ctrl-C"
+        print(f"maglev run: {args.controller} on {args.daq} at {args.rate:g} Hz ({args.wait}, {args.overrun}) "
+              f"{until}" + (f"; live stream to {tap.url}" if tap is not None else ""), file=sys.stderr, flush=True)
+        s.run(rt=not args.no_rt, priority=args.priority, cpu=args.cpu)
+    finally:
+        if viewer is not None:
+            viewer.stop()
     try:
         with deferred_interrupt(who="maglev run"):
             metrics = write_run_outputs(out, s, args.case, figures=not args.no_figures, gains=gains,
