@@ -209,6 +209,7 @@ class _Publisher:
     def run(self):
         stop = []
         signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
+        print(json.dumps({"ready": True}), flush=True)
         while not stop and os.getppid() == self.parent:
             self.publish()
             time.sleep(TAP_S)
@@ -230,7 +231,8 @@ def _publisher_main(argv):
 
 
 class Tap:
-    """The control side of a run's tap: the publisher process beside the log writer."""
+    """The control side of a run's tap: the publisher process beside the log writer, started and
+    ready (its map taken, its stop signal handled) when this returns."""
 
     def __init__(self, stream, dt, target):
         self.target = target
@@ -238,6 +240,13 @@ class Tap:
         self.proc = stream.spawn_reader([sys.executable, "-m", "tools.scope", "--publish", target.host,
                                          str(target.port), repr(dt), repr(target.rate_hz)],
                                         stdout=subprocess.PIPE, text=True, cwd=_REPO)
+        line = ""
+        if select.select([self.proc.stdout], [], [], READY_S)[0]:
+            line = self.proc.stdout.readline()
+        if not line.startswith("{"):
+            self.stop()
+            raise RuntimeError(f"the scope's publisher did not start within {READY_S:g} s "
+                               f"(status {self.proc.returncode})")
 
     def stop(self, timeout=5.0):
         """End the publisher (after its last pass); {"url", "sent", "errors", "torn"}. Idempotent."""
@@ -459,6 +468,8 @@ class Receiver:
 
     def __init__(self, port):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        # Room for a second of a stalled viewer's datagrams (the kernel caps it at net.core.rmem_max).
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         try:
             self.sock.bind(("127.0.0.1", port))
         except OSError as exc:
@@ -490,7 +501,8 @@ class Receiver:
 
 def live(scope, receiver, fps=FPS, duration=None, window=False, clock=time.monotonic, stop=None):
     """Pump and draw at ``fps`` until ``stop`` (a list) gets an item, the window is closed, or
-    ``duration`` s have passed. The window's GUI events are served between frames."""
+    ``duration`` s have passed; then a last frame of what had come. The window's GUI events are
+    served between frames."""
     stop = stop if stop is not None else []
     closed = []
     if window:
@@ -514,6 +526,9 @@ def live(scope, receiver, fps=FPS, duration=None, window=False, clock=time.monot
             scope.fig.canvas.start_event_loop(due - now)
         else:
             time.sleep(due - now)
+    if not closed:
+        receiver.pump(scope)
+        scope.frame()
 
 
 class Viewer:

@@ -111,6 +111,21 @@ case("estimators-seed-negative", "estimators", "scan", "--seeds", "-1")
 case("plot-not-a-folder", "plot", "{file}")
 case("plot-no-metrics", "plot", "{out}")
 case("hil-soak-unknown-link", "hil", "soak", "--links", "usb", "--out", "{out}")
+# The live stream: its URLs, its options' combinations, and the scope's own options.
+for what, url in (("scheme", "tcp://127.0.0.1:9870"), ("no-port", "udp://127.0.0.1"), ("port-zero", "udp://127.0.0.1:0"),
+                  ("option", "udp://127.0.0.1:9870?bogus=1"), ("rate", "udp://127.0.0.1:9870?rate=0")):
+    case(f"run-tap-{what}", *RUN, *SIM, "--tap", url, "--out", "{out}")
+case("run-scope-and-tap", *RUN, *SIM, "--scope", "--tap", "--out", "{out}")
+case("run-scope-port-without-scope", *RUN, *SIM, "--scope-port", "9999", "--out", "{out}")
+case("run-scope-port-zero", *RUN, *SIM, "--scope", "--scope-port", "0", "--out", "{out}")
+case("hil-serve-tap-no-port", *HIL, "--tap", "udp://127.0.0.1")
+for what, argv in (("port-zero", ["--port", "0"]), ("port-huge", ["--port", "70000"]), ("fps-zero", ["--fps", "0"]),
+                   ("fps-huge", ["--fps", "1000"]), ("window-zero", ["--window", "0"]),
+                   ("duration-negative", ["--duration", "-1"]), ("frames-zero", ["--bench", "--frames", "0"])):
+    case(f"scope-{what}", "scope", "--offscreen", *argv)
+for what, path in OUT_CASES[:3]:
+    case(f"scope-screenshot-{what}", "scope", "--offscreen", "--duration", "0.05", "--screenshot",
+         path + ("" if what == "readonly" else "/x.png"))
 
 
 @pytest.fixture(scope="module")
