@@ -690,13 +690,13 @@ def main(args) -> int:
             import matplotlib.pyplot as plt
             plt.show(block=False)
         scope.frame()
-        print(json.dumps({"scope": f"udp://127.0.0.1:{port}"}), flush=True)
         try:
             os.nice(10)      # beside a run, the loop comes first
         except OSError:
             pass
         t0 = time.monotonic()
         try:
+            print(json.dumps({"scope": f"udp://127.0.0.1:{port}"}), flush=True)
             live(scope, receiver, fps=args.fps, duration=args.duration, window=not args.offscreen, stop=stop)
         finally:
             wall = time.monotonic() - t0

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import select
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -138,3 +139,19 @@ def test_a_run_against_an_emulator_nobody_watches_completes(tmp_path):
     samples = json.loads((tmp_path / "run" / "timing.json").read_text())["samples"]
     # Every period's command reached it (lockstep: one per period), and its tap kept sending.
     assert ev["rx"]["frames_ok"] >= samples > 0 and ev["tap"]["sent"] > 0 and ev["tap"]["errors"] == 0
+
+
+def test_ctrl_c_ends_the_scope_with_130_and_its_count():
+    proc = subprocess.Popen([*MAGLEV, "scope", "--offscreen", "--port", str(closed_port())], cwd=REPO,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert select.select([proc.stdout], [], [], GUARD_S)[0] and proc.stdout.readline().startswith('{"scope"')
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=GUARD_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, err
+    lines = err.strip().splitlines()
+    assert lines[-1] == "maglev scope: interrupted (Ctrl-C)" and " frames in " in lines[-2]
