@@ -112,13 +112,13 @@ def test_the_publisher_maps_the_ring_read_only(tmp_path):
 
 
 CHILD = """
-import os, sys, time
+import signal, sys
 from tools import scope
 from tools.logstream import LogStream
 stream = LogStream(sys.argv[1], 100)
 tap = scope.Tap(stream, 1e-3, scope.Target("127.0.0.1", int(sys.argv[2])))
 print(tap.proc.pid, flush=True)
-time.sleep(60)
+signal.pause()
 """
 
 
@@ -128,21 +128,13 @@ def test_the_publisher_ends_when_the_run_dies(tmp_path):
     try:
         assert select.select([child.stdout], [], [], GUARD_S)[0]
         pid = int(child.stdout.readline())
-        child.kill()                   # kill -9: no cleanup in the run
+        publisher = os.pidfd_open(pid)     # our grandchild: readable once it has exited
+        child.kill()                       # kill -9: no cleanup in the run
         child.wait()
-        # Our grandchild, not our child: poll its /proc entry (at most a pass of TAP_S, plus start-up).
-        gone = False
-        for _ in range(int(GUARD_S / 0.05)):
-            try:
-                state = Path(f"/proc/{pid}/stat").read_text().split()[2]
-            except FileNotFoundError:
-                gone = True
-                break
-            if state == "Z":           # exited, waiting for init to reap it
-                gone = True
-                break
-            select.select([], [], [], 0.05)
-        assert gone, f"the publisher {pid} outlived its run"
+        try:
+            assert select.select([publisher], [], [], GUARD_S)[0], f"the publisher {pid} outlived its run"
+        finally:
+            os.close(publisher)
     finally:
         if child.poll() is None:
             child.kill()
