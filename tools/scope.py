@@ -312,7 +312,9 @@ class Scope:
         self.axes[-1].set_xlabel("t - t_newest [s]")
         self._ylim = [None] * len(self.axes)
         self._tight_since = [None] * len(self.axes)
-        self.status = figure.text(0.01, 0.995, "", va="top", ha="left", fontsize="small", animated=True)
+        figure.text(0.01, 0.995, f"maglev scope ({kind})  {source}", va="top", ha="left", fontsize="small")
+        # Redrawn every frame, so kept short: glyphs are rendered anew each time.
+        self.status = figure.text(0.99, 0.995, "", va="top", ha="right", fontsize="small", animated=True)
         # Fixed margins, not tight_layout: that would fit the empty axes' tick labels, not the data's.
         figure.subplots_adjust(left=0.12, right=0.98, top=0.95, bottom=0.6 / _figsize(kind)[1], hspace=0.3)
         figure.align_ylabels(self.axes)
@@ -370,7 +372,11 @@ class Scope:
         else:
             canvas.restore_region(self._bg)
             self._draw_animated()
-            canvas.blit(self.fig.bbox)
+            # Only what changed goes to the screen: the panels and the status line, not the margins,
+            # ticks and labels around them (a window toolkit's copy costs by the pixel).
+            for ax in self.axes:
+                canvas.blit(ax.bbox)
+            canvas.blit(self.status.get_window_extent())
         self.frames += 1
 
     def _on_draw(self, event):
@@ -416,9 +422,8 @@ class Scope:
         ft = self._frame_times
         fps = (len(ft) - 1) / (ft[-1] - ft[0]) if len(ft) > 1 and ft[-1] > ft[0] else 0.0
         if not self.t:
-            return f"maglev scope ({self.kind}): waiting for {self.source}"
-        return (f"maglev scope ({self.kind}) {self.source}   t = {self.t[-1]:.3f} s   "
-                f"{self.datagrams} datagrams   {fps:.0f} frames/s")
+            return "waiting for data"
+        return f"t = {self.t[-1]:.3f} s   {fps:.0f} frames/s"
 
     def screenshot(self, path):
         """The canvas as last drawn (background and lines), as a PNG."""
@@ -443,7 +448,7 @@ def offscreen_figure(kind):
 
 
 def _figsize(kind):
-    return (9.0, 1.5 * len(PANELS[kind]) + 0.8)
+    return (8.0, 1.3 * len(PANELS[kind]) + 0.8)
 
 
 def window_figure(kind):

@@ -59,7 +59,7 @@ def test_a_runs_stream_is_its_log_and_the_scope_draws_it(tmp_path):
     np.testing.assert_allclose(by_field["u"].get_ydata(), [m["u"] for m in got])
     np.testing.assert_allclose(by_field["h_true"].get_ydata(), [m["h_true"] * 1e3 for m in got])
     view.screenshot(tmp_path / "run-scope.png")
-    assert image.imread(tmp_path / "run-scope.png").shape[:2] == (980, 900)
+    assert image.imread(tmp_path / "run-scope.png").shape[:2] == (860, 800)
 
 
 def test_run_scope_without_a_display_is_refused_before_anything_starts(tmp_path):
@@ -89,7 +89,7 @@ def test_the_viewer_process_draws_what_it_was_sent_and_stops_on_request(tmp_path
     said = capfd.readouterr().err.strip().splitlines()
     assert len(said) == 1 and said[0].startswith("maglev scope: ") and said[0].endswith(
         "frames/s), 150 datagrams (0 not understood)")
-    assert image.imread(png).shape[:2] == (980, 900)
+    assert image.imread(png).shape[:2] == (860, 800)
 
 
 def test_a_busy_port_is_refused_with_its_number(capfd):

@@ -75,10 +75,11 @@ def test_a_frame_shows_every_signal_of_the_stream_in_its_panel(tmp_path):
         lo, hi = ax.get_ylim()
         y = line.get_ydata()
         assert lo <= y.min() and y.max() <= hi, ax.get_ylabel()
-    assert view.status.get_text().startswith("maglev scope (run) test   t = 11.995 s")
+    assert view.status.get_text().startswith("t = 11.995 s   ")
+    assert "maglev scope (run)  test" in [t.get_text() for t in view.fig.texts]
     png = tmp_path / "scope.png"
     view.screenshot(png)
-    assert image.imread(png).shape[:2] == (980, 900)
+    assert image.imread(png).shape[:2] == (860, 800)
     # The blitted lines are in the screenshot: their colours fill every panel, which they did not
     # before any data came (only the legends' samples had them then).
     empty, _ = make()
@@ -146,7 +147,7 @@ def test_the_hil_view_draws_the_emulators_truth(tmp_path):
     assert [field for _, _, field, _ in view.lines] == ["h_true", "u_applied", "Delta_true"]
     np.testing.assert_allclose(view.lines[1][1].get_ydata()[-1], stream[-1]["u_applied"])
     view.screenshot(tmp_path / "hil.png")
-    assert image.imread(tmp_path / "hil.png").shape[:2] == (530, 900)
+    assert image.imread(tmp_path / "hil.png").shape[:2] == (470, 800)
 
 
 def test_the_receiver_feeds_datagrams_and_counts_the_rest():
