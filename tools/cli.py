@@ -40,6 +40,7 @@ SUBCOMMANDS = {
     "pil": ("tools.pil", "processor-in-the-loop: the firmware on MicroPython (stand-in or a board) against the emulator"),
     "firmware": ("tools.firmware_cmd", "build the files a MicroPython board needs (maglev firmware bundle ...)"),
     "sweep": ("tools.sweep", "Monte Carlo and gain sweeps of the experiment on Dask (local cluster or --scheduler)"),
+    "scope": ("tools.scope", "the live scope of a run or of the emulator's truth (UDP JSON stream, PlotJuggler-readable)"),
 }
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
