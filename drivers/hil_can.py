@@ -144,7 +144,10 @@ class HilCanDAQ(LinkDAQ):
 
     def _send_frames(self, frames) -> None:
         if self._fd is not None:
-            self._write_lines(b"".join([slcan_line(arb_id, data) for arb_id, data in frames]))
+            if len(frames) == 1:
+                self._write_lines(slcan_line(*frames[0]))
+            else:
+                self._write_lines(b"".join([slcan_line(arb_id, data) for arb_id, data in frames]))
             self.stats["frames_tx"] += len(frames)
             return
         can = self._can
@@ -164,14 +167,18 @@ class HilCanDAQ(LinkDAQ):
 
     def _write_lines(self, data: bytes) -> None:
         fd = self._fd
-        view = memoryview(data)
+        view = data   # a memoryview only if a write is cut: the lines go in one write, as a rule
         try:
             while view:
                 try:
-                    view = view[os.write(fd, view):]
+                    n = os.write(fd, view)
                 except BlockingIOError:
                     if not select.select([], [fd], [], self.timeout)[1]:
                         raise OSError("the adapter takes no more bytes") from None
+                    continue
+                if n == len(view):
+                    break
+                view = memoryview(view)[n:]
         except OSError as exc:
             self.stats["link_errors"] += 1
             raise DaqLinkError(f"{self.link_name}: sending to the emulator failed: {exc} (emulator gone?)") from exc

@@ -486,15 +486,19 @@ class HilSerialDAQ(LinkDAQ):
             if fd is None:
                 self._ser.write(data)
             else:
-                view = memoryview(data)
+                view = data   # a memoryview only if a write is cut: a frame goes in one write, as a rule
                 while view:
                     try:
-                        view = view[os.write(fd, view):]
+                        n = os.write(fd, view)
                     except BlockingIOError:
                         if not select.select([], [fd], [], self.timeout)[1]:
                             self.stats["timeouts"] += 1
                             raise DaqTimeoutError(f"{self.link_name}: the emulator does not take frames "
                                                   f"(output blocked {self.timeout * 1e3:.3g} ms)") from None
+                        continue
+                    if n == len(view):
+                        break
+                    view = memoryview(view)[n:]
         except (OSError, self._serial.SerialException) as exc:
             if isinstance(exc, DaqTimeoutError):
                 raise

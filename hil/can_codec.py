@@ -318,13 +318,14 @@ class CanDecoder:
         self._seq(seq)
         st["frames_ok"] += 1
         self._truth_period = None
-        if self._period != period or any(c[0] == ch for c in self._codes):
-            self._codes = []   # a new period (or a repeat): what was pending is lost
-            self._period = period
-        self._codes.append((ch, rng, code))
+        codes = self._codes
+        if codes and (self._period != period or any(c[0] == ch for c in codes)):
+            codes = self._codes = []   # a new period (or a repeat): what was pending is lost
+        self._period = period
+        codes.append((ch, rng, code))
         if not last:
             return None
-        msg = Sample(seq, period, tuple(self._codes))
+        msg = Sample(seq, period, tuple(codes))
         self._codes = []
         self._period = None
         self._truth_period = period

@@ -354,8 +354,9 @@ class Emulator:
             else:
                 if link.backlog():
                     timeout = min(timeout, 0.001)   # CAN buses cannot be selected for writing
-                wfds = [fd] if link.backlog() else []
-                ready, _, _ = select.select(rfds, wfds, [], timeout)
+                    ready = select.select(rfds, [fd], [], timeout)[0]
+                else:
+                    ready = select.select(rfds, (), (), timeout)[0]
                 readable = fd in ready
             if wake_fd is not None and wake_fd in ready:
                 reason = "signal"

@@ -190,8 +190,11 @@ class _Link:
     def _drain(self) -> None:
         """Bytes links: write what the port takes now, in one call."""
         tx = self._tx
-        buf = b"".join(tx)
-        n = self.port.write_some(memoryview(buf)[self._head_sent:])
+        if len(tx) == 1 and not self._head_sent:
+            n = self.port.write_some(tx[0])   # the usual case, one whole unit: no join, no copy
+        else:
+            buf = b"".join(tx)
+            n = self.port.write_some(memoryview(buf)[self._head_sent:])
         n += self._head_sent
         while tx and n >= len(tx[0]):
             u = tx.popleft()

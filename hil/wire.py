@@ -172,7 +172,9 @@ BAD_KEYS = ("crc_errors", "bad_version", "unknown_type", "short_frames", "bad_pa
 
 
 def bad_frames(stats: dict) -> int:
-    return sum(stats[k] for k in BAD_KEYS)
+    # Spelled out: the emulator asks on every loop turn, and a generator costs a microsecond there.
+    return (stats["crc_errors"] + stats["bad_version"] + stats["unknown_type"] + stats["short_frames"]
+            + stats["bad_payload"] + stats["framing_errors"])
 
 
 # ------------------------------------------------------------------------------------------ COBS
@@ -372,6 +374,10 @@ class FrameDecoder:
 
     def feed(self, data) -> list:
         buf = self._buf
+        if not buf and data.find(0) == len(data) - 1 > 0:
+            # What a read gives almost always, one whole frame with nothing pending: no buffering.
+            msg = self.decode_frame(bytes(data[:-1]))
+            return [] if msg is None else [msg]
         buf += data
         out = []
         for enc in split_frames(buf):
