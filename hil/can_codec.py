@@ -67,7 +67,7 @@ class _Fields:
     """Integer signals of one DBC message, in a fixed order, packed into and unpacked from its frame
     read as one little-endian integer. Values are raw (scale 1, offset 0: CoilV is scaled by the caller)."""
 
-    __slots__ = ("length", "_f", "_mask")
+    __slots__ = ("length", "_f", "_mask", "_unsigned")
 
     def __init__(self, message, names):
         fields = []
@@ -82,6 +82,8 @@ class _Fields:
         self.length = message.length
         self._f = tuple(fields)
         self._mask = mask
+        # (start, mask) when no field has a sign, as in every data-path message: one comprehension then.
+        self._unsigned = None if any(sign for _, _, sign in fields) else tuple((s, m) for s, m, _ in fields)
 
     def pack(self, values) -> bytes:
         raw = 0
@@ -91,6 +93,9 @@ class _Fields:
 
     def unpack(self, data) -> list:
         raw = int.from_bytes(data, "little")
+        unsigned = self._unsigned
+        if unsigned is not None:
+            return [raw >> start & m for start, m in unsigned]
         out = []
         for start, m, sign in self._f:
             v = raw >> start & m

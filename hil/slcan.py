@@ -107,8 +107,11 @@ class SlcanAdapter:
 
     def feed(self, data):
         buf = self._buf
-        buf += data
         frames = []
+        if data and not buf and not self._skipping and data.find(b"\r") == len(data) - 1:
+            # One whole line with nothing pending, what a read gives as a rule: no buffering.
+            return frames, self._line(bytes(data[:-1]), frames)
+        buf += data
         reply = bytearray()
         start = 0
         while True:

@@ -159,3 +159,20 @@ def test_one_mebibyte_of_random_bytes():
         pos += step
     assert got == planted
     assert ad.stats["slcan_bad_lines"] > 1000 and ad.peer_errors() >= ad.stats["slcan_bad_lines"]
+
+
+def test_lines_read_one_by_one_or_empty_reads_give_what_the_stream_gives():
+    # A read of exactly one line takes a shortcut past the buffer; an empty read must answer nothing.
+    lines = [b"S6\r", b"O\r", b"t100401020304\r", b"", b"\r", b"t1001", b"ZZ\r", b"V\r", b"t1008" + b"0" * 40 + b"\r",
+             b"r1000\r", b"C\r", b"t1000\r"]
+    whole = SlcanAdapter()
+    want = whole.feed(b"".join(lines))
+    ad = SlcanAdapter()
+    frames, reply = [], b""
+    for chunk in lines:
+        f, r = ad.feed(chunk)
+        frames += f
+        reply += r
+    assert (frames, reply) == want
+    assert ad.stats == whole.stats
+    assert ad.feed(b"") == ([], b"")

@@ -252,3 +252,20 @@ def test_float_fields_bit_exact_including_negative_zero_and_subnormals():
 def test_fast_encoders_equal_the_generic_one(s, t):
     assert wire.encode_sample(s.seq, s.period, s.codes) == wire.encode(s)
     assert wire.encode_truth(t.seq, t.period, t[2:]) == wire.encode(t)
+
+
+def test_frames_read_one_by_one_give_what_the_stream_gives():
+    # A read of exactly one frame takes a shortcut past the buffer: same messages, same counters.
+    good = [wire.encode_command(i, 0, 100 * i, 0) for i in range(4)]
+    bad = bytearray(good[1])
+    bad[3] ^= 0x40   # a CRC error
+    reads = [good[0], bytes(bad), b"", b"\x00", good[2][:5], good[2][5:], b"\x07" * 600 + b"\x00", good[3]]
+    whole = wire.FrameDecoder(wire.TO_EMULATOR)
+    want = whole.feed(b"".join(reads))
+    dec = wire.FrameDecoder(wire.TO_EMULATOR)
+    got = []
+    for r in reads:
+        got += dec.feed(r)
+    assert got == want == [Command(0, 0, 0, 0), Command(2, 0, 200, 0), Command(3, 0, 300, 0)]
+    assert dec.stats == whole.stats
+    assert dec.stats["crc_errors"] == 1 and dec.stats["framing_errors"] == 1 and dec.stats["seq_gaps"] == 1
