@@ -253,8 +253,10 @@ class LinkDAQ(DAQ):
         if fault and self._fault is None:
             self._fault = f"{self.link_name}: {detail}"
 
-    def _wait(self, done, what: str, timeout: float | None = None) -> None:
-        """Poll the link until done() or the deadline; DaqTimeoutError names the link and the wait."""
+    def _wait(self, done, what, timeout: float | None = None) -> None:
+        """Poll the link until done() or the deadline; DaqTimeoutError names the link and the wait.
+
+        what: the text, or on the hot paths a callable giving it (formatted only on a timeout)."""
         if done():
             return
         t = self.timeout if timeout is None else timeout
@@ -265,6 +267,8 @@ class LinkDAQ(DAQ):
                 return
             if time.monotonic() >= deadline:
                 self.stats["timeouts"] += 1
+                if callable(what):
+                    what = what()
                 raise DaqTimeoutError(f"{self.link_name}: no {what} within {t * 1e3:.3g} ms "
                                       f"(emulator stopped, stalled or unreachable?)")
 
@@ -379,7 +383,7 @@ class LinkDAQ(DAQ):
         self._send_command(channel, code, range_index)
         if channel == self.coil_channel and not self.realtime:
             p = self._period
-            self._wait(lambda: self._period > p, f"sample of period {p + 1} after the coil command")
+            self._wait(lambda: self._period > p, lambda: f"sample of period {p + 1} after the coil command")
 
     def _read_di(self) -> int:
         return self._do  # no digital lines on the link: DI reads back DO, as on sim://
@@ -395,7 +399,7 @@ class LinkDAQ(DAQ):
             if self.realtime and m is not None:
                 return Truth(m.t, m.h, m.h_dot, m.delta_true, m.u_applied, m.d)   # a late conversion's
             self._wait(lambda: self._truth_msg is not None and self._truth_msg.period == self._period,
-                       f"truth of period {self._period}")
+                       lambda: f"truth of period {self._period}")
             m = self._truth_msg
         return Truth(m.t, m.h, m.h_dot, m.delta_true, m.u_applied, m.d)
 

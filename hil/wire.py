@@ -126,13 +126,15 @@ def check(msg) -> str | None:
     if cls is Sample:
         if not msg.codes:
             return "sample without channels"
-        seen = set()
         for ch, rng, code in msg.codes:
             if not 0 <= ch < AI_CHANNELS or not 0 <= rng < AI_RANGES or not 0 <= code <= MAXDATA:
                 return f"AI channel/range/code ({ch}, {rng}, {code}) out of range"
-            if ch in seen:
-                return f"AI channel {ch} twice in one sample"
-            seen.add(ch)
+        if len(msg.codes) > 1:   # the usual sample has one channel: no repeat to look for
+            seen = set()
+            for ch, _, _ in msg.codes:
+                if ch in seen:
+                    return f"AI channel {ch} twice in one sample"
+                seen.add(ch)
         return None
     if cls is Control:
         if msg.op not in CONTROL_OPS:
