@@ -67,7 +67,7 @@ class _Fields:
     """Integer signals of one DBC message, in a fixed order, packed into and unpacked from its frame
     read as one little-endian integer. Values are raw (scale 1, offset 0: CoilV is scaled by the caller)."""
 
-    __slots__ = ("length", "_f", "_mask")
+    __slots__ = ("length", "_f", "_mask", "_unsigned")
 
     def __init__(self, message, names):
         fields = []
@@ -82,6 +82,8 @@ class _Fields:
         self.length = message.length
         self._f = tuple(fields)
         self._mask = mask
+        # (start, mask) when no field has a sign, as in every data-path message: one comprehension then.
+        self._unsigned = None if any(sign for _, _, sign in fields) else tuple((s, m) for s, m, _ in fields)
 
     def pack(self, values) -> bytes:
         raw = 0
@@ -91,6 +93,9 @@ class _Fields:
 
     def unpack(self, data) -> list:
         raw = int.from_bytes(data, "little")
+        unsigned = self._unsigned
+        if unsigned is not None:
+            return [raw >> start & m for start, m in unsigned]
         out = []
         for start, m, sign in self._f:
             v = raw >> start & m
@@ -318,13 +323,14 @@ class CanDecoder:
         self._seq(seq)
         st["frames_ok"] += 1
         self._truth_period = None
-        if self._period != period or any(c[0] == ch for c in self._codes):
-            self._codes = []   # a new period (or a repeat): what was pending is lost
-            self._period = period
-        self._codes.append((ch, rng, code))
+        codes = self._codes
+        if codes and (self._period != period or any(c[0] == ch for c in codes)):
+            codes = self._codes = []   # a new period (or a repeat): what was pending is lost
+        self._period = period
+        codes.append((ch, rng, code))
         if not last:
             return None
-        msg = Sample(seq, period, tuple(self._codes))
+        msg = Sample(seq, period, tuple(codes))
         self._codes = []
         self._period = None
         self._truth_period = period

@@ -126,13 +126,15 @@ def check(msg) -> str | None:
     if cls is Sample:
         if not msg.codes:
             return "sample without channels"
-        seen = set()
         for ch, rng, code in msg.codes:
             if not 0 <= ch < AI_CHANNELS or not 0 <= rng < AI_RANGES or not 0 <= code <= MAXDATA:
                 return f"AI channel/range/code ({ch}, {rng}, {code}) out of range"
-            if ch in seen:
-                return f"AI channel {ch} twice in one sample"
-            seen.add(ch)
+        if len(msg.codes) > 1:   # the usual sample has one channel: no repeat to look for
+            seen = set()
+            for ch, _, _ in msg.codes:
+                if ch in seen:
+                    return f"AI channel {ch} twice in one sample"
+                seen.add(ch)
         return None
     if cls is Control:
         if msg.op not in CONTROL_OPS:
@@ -172,7 +174,9 @@ BAD_KEYS = ("crc_errors", "bad_version", "unknown_type", "short_frames", "bad_pa
 
 
 def bad_frames(stats: dict) -> int:
-    return sum(stats[k] for k in BAD_KEYS)
+    # Spelled out: the emulator asks on every loop turn, and a generator costs a microsecond there.
+    return (stats["crc_errors"] + stats["bad_version"] + stats["unknown_type"] + stats["short_frames"]
+            + stats["bad_payload"] + stats["framing_errors"])
 
 
 # ------------------------------------------------------------------------------------------ COBS
@@ -372,6 +376,10 @@ class FrameDecoder:
 
     def feed(self, data) -> list:
         buf = self._buf
+        if not buf and data.find(0) == len(data) - 1 > 0:
+            # What a read gives almost always, one whole frame with nothing pending: no buffering.
+            msg = self.decode_frame(bytes(data[:-1]))
+            return [] if msg is None else [msg]
         buf += data
         out = []
         for enc in split_frames(buf):
