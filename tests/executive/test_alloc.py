@@ -42,13 +42,16 @@ def _growth(exe, n):
     return c1 - c0, m1 - m0
 
 
+@pytest.mark.parametrize("errors", [False, True], ids=["no-error-slots", "error-slots"])
 @pytest.mark.parametrize("wait", ["sleep", "spin"])
-def test_executive_loop_allocates_nothing(wait):
+def test_executive_loop_allocates_nothing(wait, errors):
+    """With errors, each slot's period error is also stored (in shared memory, as the scope's tap maps it)."""
     fake = FakeClock(tick=2e-6)
     n = 3000
     body = ScriptedBody(fake, array("d", [100e-6]) * (n + 600), n + 600, io=5e-6)
+    slots = memoryview(bytearray(8 * 1000)).cast("d") if errors else None
     exe = Executive(body, P, clock=fake.clock, sleep=fake.sleep, wait=wait, disable_gc=False,
-                    slack=lambda k: None)
+                    slack=lambda k: None, errors=slots)
     exe.start()
     exe.run_slots(500)
     dc, dm = growth(exe, n)

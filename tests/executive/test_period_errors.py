@@ -1,11 +1,10 @@
 """The executive's period-error slots (what the live scope shows): each slot's lateness is stored at
-errors[k % len], late and skipped slots as they happened, and storing it allocates nothing."""
+errors[k % len], late and skipped slots as they happened (that storing them allocates nothing: test_alloc.py)."""
 from array import array
 
 import numpy as np
 import pytest
 from fakes import FakeClock, ScriptedBody
-from test_alloc import growth
 
 from firmware_py.executive import Executive
 
@@ -42,16 +41,3 @@ def test_errors_need_a_slot():
     with pytest.raises(ValueError, match="errors"):
         Executive(ScriptedBody(FakeClock(), array("d", [0.0]), 1), P, errors=array("d"))
 
-
-@pytest.mark.parametrize("wait", ["sleep", "spin"])
-def test_storing_the_period_errors_allocates_nothing(wait):
-    fake = FakeClock(tick=2e-6)
-    n = 3000
-    body = ScriptedBody(fake, array("d", [100e-6]) * (n + 600), n + 600, io=5e-6)
-    exe = Executive(body, P, clock=fake.clock, sleep=fake.sleep, wait=wait, disable_gc=False,
-                    slack=lambda k: None, errors=memoryview(bytearray(8 * 1000)).cast("d"))
-    exe.start()
-    exe.run_slots(500)
-    dc, dm = growth(exe, n)
-    assert dc <= 0, f"{dc} container objects left behind by {n} slots"
-    assert dm < 512, f"traced memory grew by {dm} bytes over {n} slots"

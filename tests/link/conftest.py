@@ -16,6 +16,7 @@ from hil.faults import Faults
 from hil.maglev import MaglevRig
 
 REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(Path(__file__).parent))   # lockstep.py, the tests' shared drive pattern
 
 
 class ThreadEmulator:

@@ -9,6 +9,7 @@ import sys
 
 import can
 import pytest
+from lockstep import drive, reference
 
 import drivers
 from drivers import hil_can
@@ -29,19 +30,6 @@ def _groups(n):
     return [f"239.74.{base}.{i + 1}" for i in range(n)]
 
 
-def _drive(daq, n):
-    out = []
-    for k in range(n):
-        daq.write_ao(0, 1.0 + 3.0 * ((k * 37) % 101) / 100.0)
-        out.append((daq.read_ai_code(0), tuple(daq.truth())))
-    return out
-
-
-def _reference(n):
-    with drivers.open_daq("sim://maglev?case=1&seed=0") as sim:
-        return _drive(sim, n)
-
-
 def test_udp_multicast_carries_port_on_both_sides_and_is_bit_exact(served):
     (group,) = _groups(1)
     port = _free_udp_port()
@@ -49,9 +37,9 @@ def test_udp_multicast_carries_port_on_both_sides_and_is_bit_exact(served):
     assert emu.url == f"hil-can:udp_multicast:{group}?port={port}"
     with drivers.open_daq(emu.url + "&timeout=1") as daq:
         assert daq.link_name == emu.url
-        got = _drive(daq, 300)
+        got = drive(daq, 300)
         assert daq.stats["unknown_type"] == daq.stats["seq_gaps"] == 0
-    assert got == _reference(300)
+    assert got == reference(300)
 
 
 def test_udp_multicast_between_processes_with_the_served_url(serve):
@@ -61,7 +49,7 @@ def test_udp_multicast_between_processes_with_the_served_url(serve):
     emu = serve("--link", "can", "--port", f"udp_multicast:{group}?port={port}")
     assert emu.url == f"hil-can:udp_multicast:{group}?port={port}"
     with drivers.open_daq(emu.url + "&timeout=1") as daq:
-        assert _drive(daq, 100) == _reference(100)
+        assert drive(daq, 100) == reference(100)
         assert wire.bad_frames(daq.stats) == 0
 
 
@@ -98,7 +86,7 @@ def test_two_rigs_on_two_groups_of_one_port_do_not_hear_each_other(served):
         assert _frames_heard(outsider) == 0
     finally:
         outsider.shutdown()
-    ref = _reference(200)
+    ref = reference(200)
     assert runs == [ref, ref]
 
 

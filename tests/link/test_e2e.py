@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import pytest
+from lockstep import drive, reference
 
 import drivers
 from hil import wire
@@ -18,22 +19,13 @@ REPO = Path(__file__).resolve().parents[2]
 LINKS = ["serial", "can"]
 
 
-def _drive(daq, n):
-    out = []
-    for k in range(n):
-        daq.write_ao(0, 1.0 + 3.0 * ((k * 37) % 101) / 100.0)
-        out.append((daq.read_ai_code(0), tuple(daq.truth())))
-    return out
-
-
 @pytest.mark.parametrize("link", LINKS)
 def test_lockstep_sequence_identical_to_sim(serve, link):
     emu = serve("--link", link)
     assert emu.url.startswith(f"hil-{link}:") and "/dev/pts/" in emu.url
-    with drivers.open_daq("sim://maglev?case=1&seed=0") as sim:
-        ref = _drive(sim, 1000)
+    ref = reference(1000)
     with drivers.open_daq(emu.url + "?timeout=1") as daq:
-        got = _drive(daq, 1000)
+        got = drive(daq, 1000)
         assert daq.stats["timeouts"] == daq.stats["crc_errors"] == daq.stats["seq_gaps"] == 0
     assert got == ref
 
@@ -214,10 +206,9 @@ def test_bad_options_one_line_exit_2_or_1(args, what):
 def test_socketcan_vcan0_unchanged(serve):
     emu = serve("--link", "can", "--port", "socketcan:vcan0")
     assert emu.url == "hil-can:socketcan:vcan0"
-    with drivers.open_daq("sim://maglev?case=1&seed=0") as sim:
-        ref = _drive(sim, 300)
+    ref = reference(300)
     with drivers.open_daq(emu.url + "?timeout=1") as daq:
-        assert _drive(daq, 300) == ref
+        assert drive(daq, 300) == ref
 
 
 def test_bench_link_reports_both_links_and_the_raw_pty():
