@@ -1,19 +1,19 @@
 """PCI-1711-style data acquisition, one URL per backend.
 
-    import drivers
+    from maglev import drivers
     with drivers.open_daq("sim://maglev?case=1&seed=0") as daq:
         volts = daq.read_ai(0)
         daq.write_ao(0, 1.2)
 
 Schemes (each backend's module docstring states its URL grammar):
 
-    sim://maglev?...              the emulated rig in process, lockstep (drivers.sim)
-    comedi:/dev/comedi0?...       a real PCI-1711 through libcomedi (drivers.comedi)
-    hil-serial:<port or URL>      the HIL emulator over a serial link (drivers.hil_serial)
-    hil-can:<interface>:<channel> the HIL emulator over CAN (drivers.hil_can)
+    sim://maglev?...              the emulated rig in process, lockstep (maglev.drivers.sim)
+    comedi:/dev/comedi0?...       a real PCI-1711 through libcomedi (maglev.drivers.comedi)
+    hil-serial:<port or URL>      the HIL emulator over a serial link (maglev.drivers.hil_serial)
+    hil-can:<interface>:<channel> the HIL emulator over CAN (maglev.drivers.hil_can)
 
 Backends are imported only when their scheme is opened. The options every backend takes (channels,
-ranges, aref, rig file) are listed in drivers.base.
+ranges, aref, rig file) are listed in maglev.drivers.base.
 """
 from __future__ import annotations
 
@@ -33,10 +33,10 @@ __all__ = [
 
 #: URL scheme -> "module:Class" of its backend, imported on first use.
 BACKENDS = {
-    "sim": "drivers.sim:SimDAQ",
-    "comedi": "drivers.comedi:ComediDAQ",
-    "hil-serial": "drivers.hil_serial:HilSerialDAQ",
-    "hil-can": "drivers.hil_can:HilCanDAQ",
+    "sim": "maglev.drivers.sim:SimDAQ",
+    "comedi": "maglev.drivers.comedi:ComediDAQ",
+    "hil-serial": "maglev.drivers.hil_serial:HilSerialDAQ",
+    "hil-can": "maglev.drivers.hil_can:HilCanDAQ",
 }
 
 
@@ -65,7 +65,7 @@ def _url_backend(url) -> type[DAQ]:
 
 
 def open_daq(url: str, **kwargs) -> DAQ:
-    """Open the DAQ a URL names; keyword arguments override the URL's options (see drivers.base).
+    """Open the DAQ a URL names; keyword arguments override the URL's options (see maglev.drivers.base).
     An option the backend does not take is an error: filter with accepted_options(url)."""
     return _url_backend(url).from_url(url, **kwargs)
 

@@ -83,7 +83,7 @@ class DAQ(abc.ABC):
         if rig_map is None:
             rig_map = rig.daq if rig is not None else RigMap()
         if not isinstance(rig_map, RigMap):
-            raise DaqValueError(f"{self.url}: rig_map must be a drivers.rig.RigMap, "
+            raise DaqValueError(f"{self.url}: rig_map must be a maglev.drivers.rig.RigMap, "
                                 f"got {type(rig_map).__name__}")
         given = {"ai_channel": ai_channel, "ai_range_v": ai_range, "ao_channel": ao_channel,
                  "ao_range_v": ao_range, "aref": aref}
@@ -328,7 +328,7 @@ class DAQ(abc.ABC):
     # --------------------------------------------------------------------------- truth, lifecycle
 
     def truth(self):
-        """The emulator's truth at the held sample (hil.maglev.Truth) or None on real hardware.
+        """The emulator's truth at the held sample (maglev.hil.maglev.Truth) or None on real hardware.
         Beside the data path: for loggers and scoring, never for the controller."""
         self._check_open("truth")
         return self._truth()

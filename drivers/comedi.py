@@ -5,7 +5,7 @@ URL grammar:
     comedi:DEVICE[?name=value[&name=value...]]      e.g. comedi:/dev/comedi0?ai_range=5&aref=ground
 
     DEVICE         the comedi device file (comedi:///dev/comedi0 is accepted too; empty = /dev/comedi0)
-    + the common options of drivers.base: ai_channel, ai_range, ao_channel, ao_range, aref, rig
+    + the common options of maglev.drivers.base: ai_channel, ai_range, ao_channel, ao_range, aref, rig
 
 The library is libcomedi.so.0 (Debian/Ubuntu package libcomedi0); the environment variable
 MAGLEV_LIBCOMEDI names another file (the test suite points it at a simulated card).

@@ -7,9 +7,9 @@
                                      (python-can's interface, with msgpack from the core install)
     hil-can:<interface>:<channel>    any other python-can interface (pcan, kvaser, gs_usb, ...)
 
-Messages are hil/maglev.dbc (hil.can_codec; frames, bus load and the slcan lines: docs/protocol.md).
+Messages are hil/maglev.dbc (maglev.hil.can_codec; frames, bus load and the slcan lines: docs/protocol.md).
 Options: those of hil-serial (timeout, silence, open_timeout, truth, reset, seed, case; see
-drivers.hil_serial: the same lockstep and realtime behaviour, faults and one-client rule) plus
+maglev.drivers.hil_serial: the same lockstep and realtime behaviour, faults and one-client rule) plus
 
     bitrate=N      passed to the python-can bus (default: the interface's own)
     port=N         udp_multicast only: the UDP port (default 43113, python-can's); the emulator's
@@ -34,8 +34,9 @@ import os
 import re
 import select
 
-from hil import can_codec, wire
-from hil.slcan import parse_frame, slcan_line
+from maglev.hil import can_codec
+from maglev.hil import wire
+from maglev.hil.slcan import parse_frame, slcan_line
 
 from .board import PCI1711
 from .errors import DaqBusyError, DaqLinkError, DaqValueError

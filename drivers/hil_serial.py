@@ -6,7 +6,7 @@
 The byte-level protocol (frames, COBS, CRC-32, the state machine) is docs/protocol.md.
 
 The emulator (``maglev hil serve --link serial``) prints the URL to open. Options (besides the common
-ones of drivers.base):
+ones of maglev.drivers.base):
 
     timeout=S       lockstep: deadline for the sample that answers a coil command (default 0.1: no
                     deadline is physical there, and a loaded machine may pause a process for
@@ -58,9 +58,9 @@ import os
 import select
 import time
 
-from hil import wire
-from hil.maglev import Truth
-from hil.wire import Sample, Status, TruthMsg
+from maglev.hil import wire
+from maglev.hil.maglev import Truth
+from maglev.hil.wire import Sample, Status, TruthMsg
 
 from .base import DAQ
 from .board import PCI1711
@@ -441,7 +441,7 @@ class LinkDAQ(DAQ):
 
 
 class HilSerialDAQ(LinkDAQ):
-    """The framed serial link (hil.wire) over any pyserial port: a pty from the emulator, a USB-serial
+    """The framed serial link (maglev.hil.wire) over any pyserial port: a pty from the emulator, a USB-serial
     adapter, socket://host:port, ..."""
 
     scheme = "hil-serial"

@@ -3,8 +3,8 @@
 A rig file has up to five sections, each optional (a missing one takes its defaults), each refusing
 unknown keys:
 
-    [plant]        hil.maglev.PlantParams   (the emulated plant; sim:// and the HIL emulator only)
-    [sensor]       hil.maglev.SensorParams  (the emulated sensor; sim:// and the HIL emulator only)
+    [plant]        maglev.hil.maglev.PlantParams   (the emulated plant; sim:// and the HIL emulator only)
+    [sensor]       maglev.hil.maglev.SensorParams  (the emulated sensor; sim:// and the HIL emulator only)
     [daq]          RigMap                   which AI carries the position sensor, which AO the coil
     [calibration]  Calibration              sensor volts -> metres on the real rig
     [safety]       SafetyLimits             position window and coil voltage limit
@@ -138,18 +138,18 @@ class SafetyLimits(_FromDict):
 
 
 def _default_plant():
-    from hil.maglev import PlantParams
+    from maglev.hil.maglev import PlantParams
     return PlantParams()
 
 
 def _default_sensor():
-    from hil.maglev import SensorParams
+    from maglev.hil.maglev import SensorParams
     return SensorParams()
 
 
 @dataclasses.dataclass(frozen=True)
 class Rig:
-    """Everything a rig file says. plant and sensor describe the emulated rig (hil.maglev)."""
+    """Everything a rig file says. plant and sensor describe the emulated rig (maglev.hil.maglev)."""
 
     plant: Any = dataclasses.field(default_factory=_default_plant)
     sensor: Any = dataclasses.field(default_factory=_default_sensor)
@@ -173,7 +173,7 @@ class Rig:
 
 
 def _section_types():
-    from hil.maglev import PlantParams, SensorParams
+    from maglev.hil.maglev import PlantParams, SensorParams
     return {"plant": PlantParams, "sensor": SensorParams, "daq": RigMap,
             "calibration": Calibration, "safety": SafetyLimits}
 

@@ -1,4 +1,4 @@
-"""sim://maglev: the emulated maglev rig (hil.maglev.MaglevRig) in this process, lockstep.
+"""sim://maglev: the emulated maglev rig (maglev.hil.maglev.MaglevRig) in this process, lockstep.
 
 URL grammar:
 
@@ -8,28 +8,28 @@ URL grammar:
     seed=N         seed of the sensor noise (default 0)
     dt=S           control period in seconds (default 0.001)
     rig=PATH       rig TOML file: its [plant], [sensor] and [daq] sections
-    jitter_sample_us=US  spread of the sampling-instant delay, us (hil.jitter.JitteredRig; default 0)
+    jitter_sample_us=US  spread of the sampling-instant delay, us (maglev.hil.jitter.JitteredRig; default 0)
     jitter_delay_us=US   spread of the actuation delay, us (default 0)
     jitter_dist=uniform|gaussian  U[0, spread] or |N(0, spread)|, clipped inside the period (default uniform)
     jitter_seed=N        seed of the injected delays (default 0)
-    + the common options of drivers.base: ai_channel, ai_range, ao_channel, ao_range, aref
+    + the common options of maglev.drivers.base: ai_channel, ai_range, ao_channel, ao_range, aref
 
 Keyword arguments of drivers.open_daq override the URL: case, seed, dt, rig (a path or a
-drivers.rig.Rig), plant (hil.maglev.PlantParams), sensor (hil.maglev.SensorParams), rig_map, and the
+maglev.drivers.rig.Rig), plant (maglev.hil.maglev.PlantParams), sensor (maglev.hil.maglev.SensorParams), rig_map, and the
 common options. plant and sensor given as keywords win over the rig file's sections. Any jitter_*
-option makes the emulator a hil.jitter.JitteredRig (with zero spreads it equals the plain rig).
+option makes the emulator a maglev.hil.jitter.JitteredRig (with zero spreads it equals the plain rig).
 
 Lockstep: a write_ao on the coil channel holds that voltage for one period, advances the plant to
 the next sample instant and takes the next sensor sample; reads return the held sample. Writes to
 the other AO channel only set its DAC. The DI lines read back the DO lines (a loopback, like
-pyserial's loop://). truth() gives the plant's hil.maglev.Truth at the held sample.
+pyserial's loop://). truth() gives the plant's maglev.hil.maglev.Truth at the held sample.
 """
 from __future__ import annotations
 
 import dataclasses
 
-from hil.jitter import JitteredRig
-from hil.maglev import MaglevRig, PlantParams, SensorParams
+from maglev.hil.jitter import JitteredRig
+from maglev.hil.maglev import MaglevRig, PlantParams, SensorParams
 
 from .base import DAQ
 from .board import PCI1711
@@ -56,7 +56,7 @@ class SimDAQ(DAQ):
         sensor = sensor if sensor is not None else SensorParams()
         board = PCI1711
         if not isinstance(sensor, SensorParams):
-            raise DaqValueError(f"{url}: sensor must be a hil.maglev.SensorParams, got {type(sensor).__name__}")
+            raise DaqValueError(f"{url}: sensor must be a maglev.hil.maglev.SensorParams, got {type(sensor).__name__}")
         if sensor.ai_bits != 12:
             ai = dataclasses.replace(board.ai, maxdata=(1 << sensor.ai_bits) - 1)
             board = dataclasses.replace(board, name=f"PCI-1711 ({sensor.ai_bits}-bit AI)", ai=ai)

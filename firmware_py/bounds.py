@@ -17,7 +17,7 @@ Host-side analysis only: not on the step path.
 """
 import math
 
-from firmware_py.fmath import epsilon_of
+from .fmath import epsilon_of
 
 
 class Bound:

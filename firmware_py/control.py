@@ -40,8 +40,8 @@ changing no output bit). The paper's (11) gains stay in ProposedGains, validated
 """
 import math
 
-from firmware_py.fmath import BIG, XE_FLOOR, clip, fal_gain
-from firmware_py.libm import exp, pw
+from .fmath import BIG, XE_FLOOR, clip, fal_gain
+from .libm import exp, pw
 
 _sqrt = math.sqrt   # IEEE-754 correctly rounded: the same bits on every target
 
@@ -238,7 +238,7 @@ class LinearAxis:
 
 def build_axis(spec):
     """An axis from a plain spec ("nftsm" | "linear", constructor arguments), as made by
-    firmware_py.params.axis_spec: only numbers and strings, so a target without dataclasses
+    maglev.firmware.params.axis_spec: only numbers and strings, so a target without dataclasses
     (MicroPython) builds exactly the same objects from the same numbers."""
     kind, args = spec
     return NftsmAxis(*args) if kind == "nftsm" else LinearAxis(*args)

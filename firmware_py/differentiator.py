@@ -22,8 +22,8 @@ alike (tools/estimators.py, ``maglev estimators scan``), not here.
 """
 import math
 
-from firmware_py.libm import exp as _exp
-from firmware_py.libm import pw
+from .libm import exp as _exp
+from .libm import pw
 
 VALID_FORMS = "svf:HZ (e.g. svf:40), fo:TAUms or fo:SECONDS (e.g. fo:5ms, fo:0.005), levant:L (e.g. levant:100)"
 
@@ -174,5 +174,5 @@ def spec_of(estimator):
     try:
         return estimator.spec
     except AttributeError:
-        raise ValueError("%s is not one of firmware_py.differentiator's estimators (no spec); valid forms: %s"
+        raise ValueError("%s is not one of maglev.firmware.differentiator's estimators (no spec); valid forms: %s"
                          % (type(estimator).__name__, VALID_FORMS))

@@ -1,4 +1,4 @@
-"""The fixed-rate executive: runs one control period (firmware_py.period.ControlPeriod, or any object
+"""The fixed-rate executive: runs one control period (maglev.firmware.period.ControlPeriod, or any object
 with ``step(t)``) on absolute monotonic deadlines, and measures how regular it was.
 
 Deadlines are absolute: slot k starts at ``deadline_k = t0 + k*period``, computed from k, never by
@@ -44,7 +44,7 @@ after the slot's write and its statistics, outside the timed section, and only w
 ``slack_guard`` seconds remain before the next deadline.
 
 ``errors`` (optional): an indexable of doubles, e.g. shared memory a live view reads from another
-process (tools.scope). Slot k's period error is stored at ``errors[k % len(errors)]``: one store per
+process (maglev.scope.core). Slot k's period error is stored at ``errors[k % len(errors)]``: one store per
 slot, so the view sees every slot's lateness, the late ones included, without the loop calling out.
 
 This module's loop uses plain classes, floats and ``array`` only, so it runs on MicroPython given a

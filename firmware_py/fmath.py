@@ -4,8 +4,8 @@ Every function takes and returns plain floats. The logistic weights are written 
 each, in a form that cannot overflow for any finite argument (the paper's e^{mu(|x|-eps)} overflows a
 double for |x| > ~700/mu, e.g. a huge observer error during a transient).
 """
-from firmware_py.libm import exp as _exp
-from firmware_py.libm import pw
+from .libm import exp as _exp
+from .libm import pw
 
 # Inputs of the surfaces and observers are clipped to +-BIG before any power or exponential: far beyond
 # any physical error (m, m/s, rad) but small enough that every product below stays finite.

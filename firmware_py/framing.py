@@ -1,8 +1,8 @@
 """The serial framing of hil/wire.py, for a MicroPython target: COBS and CRC-32 in plain Python.
 
 A frame is COBS(version, type, seq (u16, little-endian), payload, CRC-32 of all that) and one 0x00,
-byte for byte what hil.wire encodes and accepts (tests/pil/test_framing.py holds the two to each other
-on random frames, both ways). hil.wire leans on zlib and struct in C; here every buffer is a
+byte for byte what maglev.hil.wire encodes and accepts (tests/pil/test_framing.py holds the two to each other
+on random frames, both ways). maglev.hil.wire leans on zlib and struct in C; here every buffer is a
 preallocated bytearray and every intermediate a small int, so a period encodes and decodes without a
 heap allocation on any port:
 
@@ -19,16 +19,16 @@ VERSION = 1
 HEADER_SIZE = 4
 CRC_SIZE = 4
 MIN_FRAME = HEADER_SIZE + CRC_SIZE
-MAX_FRAME = 512     # hil.wire.MAX_FRAME: a run without 0x00 this long is garbage
+MAX_FRAME = 512     # maglev.hil.wire.MAX_FRAME: a run without 0x00 this long is garbage
 
-# The frame types of hil.wire, and those of the processor-in-the-loop telemetry, which stay between the
+# The frame types of maglev.hil.wire, and those of the processor-in-the-loop telemetry, which stay between the
 # target and the PC's relay and never reach the emulator (tools/pil.py).
 CMD, SAMPLE, TRUTH, STATUS, CONTROL = 1, 2, 3, 4, 5
 LOG = 16        # target -> PC: one period's controller row
 REPORT = 17     # target -> PC: how a run ended, with the target's own cost figures
 RUN = 18        # PC -> target: start a run
 
-# Why the decoder refused a frame: the keys of hil.wire.new_stats that framing alone decides.
+# Why the decoder refused a frame: the keys of maglev.hil.wire.new_stats that framing alone decides.
 FRAMING, SHORT, CRC, BAD_VERSION = 1, 2, 3, 4
 REASONS = ("ok", "framing_errors", "short_frames", "crc_errors", "bad_version")
 
@@ -68,7 +68,7 @@ def crc_put(buf, n, out, at):
 
 def cobs_encode(src, n, dst):
     """COBS of src[0:n] into dst (at least n + n // 254 + 1 bytes); returns its length. Canonical, as
-    hil.wire.cobs_encode: a 254-byte run that ends the data takes no trailing 0x01 block."""
+    maglev.hil.wire.cobs_encode: a 254-byte run that ends the data takes no trailing 0x01 block."""
     ci = 0          # where the open block's code byte goes
     o = 1
     code = 1
@@ -96,7 +96,7 @@ def cobs_encode(src, n, dst):
 
 
 def cobs_decode(src, n, dst):
-    """Inverse of cobs_encode for src[0:n] into dst; the decoded length, or -1 where hil.wire's
+    """Inverse of cobs_encode for src[0:n] into dst; the decoded length, or -1 where maglev.hil.wire's
     cobs_decode raises (a 0x00 inside, a block running past the end)."""
     i = 0
     o = 0
@@ -126,7 +126,7 @@ class Encoder:
         n = HEADER_SIZE + max_payload + CRC_SIZE
         self.body = bytearray(n)
         self.out = bytearray(n + n // 254 + 2)
-        self.seq = 0     # counts every frame sent, as hil.wire's senders do
+        self.seq = 0     # counts every frame sent, as maglev.hil.wire's senders do
 
     def frame(self, ftype, plen):
         """Header, CRC and COBS around the payload of plen bytes in body; the frame's length in out."""
@@ -148,7 +148,7 @@ class Encoder:
 class Decoder:
     """Bytes -> frames. push(byte) returns None until a 0x00 ends a frame, then the frame's type (its
     body, header included, CRC excluded, is body[0:blen]) or, for a refused frame, -reason (counted
-    in ``errors[reason]``). An empty frame (two 0x00 in a row) is no frame, as in hil.wire."""
+    in ``errors[reason]``). An empty frame (two 0x00 in a row) is no frame, as in maglev.hil.wire."""
 
     def __init__(self):
         self.rx = bytearray(MAX_FRAME)

@@ -2,7 +2,7 @@
 step-path objects.
 
 This module is host-side configuration: it uses dataclasses and is never imported by the step path
-(firmware_py.control / observer / fmath / differentiator / reference), which takes plain numbers, so
+(maglev.firmware.control / observer / fmath / differentiator / reference), which takes plain numbers, so
 the step stays portable to MicroPython. Names follow the paper's symbols with their subscripts.
 """
 from __future__ import annotations
@@ -12,8 +12,8 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any, Mapping
 
-from firmware_py import control
-from firmware_py.fmath import epsilon_of
+from . import control
+from .fmath import epsilon_of
 
 
 class GainError(ValueError):
@@ -218,7 +218,7 @@ def _check_dt(dt: Any) -> float:
 
 
 def axis_spec(law: str, gains: Any, dt: float) -> tuple:
-    """The plain-number description of one axis that firmware_py.control.build_axis turns into an
+    """The plain-number description of one axis that maglev.firmware.control.build_axis turns into an
     object (the same numbers on every target, MicroPython included)."""
     _check_law(law)
     expected = GAIN_CLASSES[law]
@@ -241,7 +241,7 @@ def axis_spec(law: str, gains: Any, dt: float) -> tuple:
 
 
 def make_axis(law: str, gains: Any, dt: float):
-    """One axis of ``law`` (firmware_py.control.NftsmAxis or LinearAxis) with ``gains``."""
+    """One axis of ``law`` (maglev.firmware.control.NftsmAxis or LinearAxis) with ``gains``."""
     return control.build_axis(axis_spec(law, gains, dt))
 
 

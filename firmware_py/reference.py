@@ -1,8 +1,8 @@
 """Reference trajectories with analytic first and second derivatives: eqs (43) and (45) (metres)."""
 import math
 
-from firmware_py.libm import cos as _cos
-from firmware_py.libm import sin as _sin
+from .libm import cos as _cos
+from .libm import sin as _sin
 
 _PI = math.pi
 

@@ -17,7 +17,7 @@ nothing yet, 0 means the link has closed.
 Between the target and the emulator sits the PC's relay (tools/pil.py): it passes the wire protocol
 of hil/wire.py through unchanged, keeps the emulator's Truth frames (the target has no use for them)
 and the target's LOG, REPORT frames (the emulator has no use for them), and joins each LOG row with
-the Truth of its period: the experiment's log row, column for column (firmware_py.period.LOG_COLUMNS).
+the Truth of its period: the experiment's log row, column for column (maglev.firmware.period.LOG_COLUMNS).
 
 The frozen config (``cfg``, a module that ``maglev firmware bundle`` writes) holds the rig's
 constants and every law's gains as IEEE-754 bit patterns, so that no decimal text is parsed on the
@@ -28,11 +28,11 @@ import gc
 import struct
 import sys
 
-from firmware_py import control, framing
-from firmware_py.differentiator import make_estimator
-from firmware_py.framing import CMD, CONTROL, LOG, REPORT, RUN, SAMPLE, STATUS
-from firmware_py.period import ControlPeriod, LogRing
-from firmware_py.reference import Reference
+from . import control, framing
+from .differentiator import make_estimator
+from .framing import CMD, CONTROL, LOG, REPORT, RUN, SAMPLE, STATUS
+from .period import ControlPeriod, LogRing
+from .reference import Reference
 
 try:
     from time import ticks_diff, ticks_us
@@ -45,7 +45,7 @@ except ImportError:   # CPython
     def ticks_diff(a, b):
         return a - b
 
-# hil.wire's control operations and status flags (tests/pil/test_framing.py holds them equal).
+# maglev.hil.wire's control operations and status flags (tests/pil/test_framing.py holds them equal).
 OP_RESET, OP_CASE, OP_AI_CONFIG, OP_TRUTH, OP_STATUS, OP_RELEASE = 1, 2, 5, 6, 7, 9
 FLAG_WATCHDOG, FLAG_FROZEN, FLAG_REALTIME, FLAG_BUSY = 1, 2, 8, 32
 
@@ -76,7 +76,7 @@ class RigFault(Exception):
 
 
 class Calibration:
-    """Sensor volts -> metres, as drivers.rig.Calibration: h = (V - offset_v) / gain_v_per_m."""
+    """Sensor volts -> metres, as maglev.drivers.rig.Calibration: h = (V - offset_v) / gain_v_per_m."""
 
     def __init__(self, offset_v, gain_v_per_m):
         self.offset_v = offset_v

@@ -27,8 +27,8 @@ from pathlib import Path
 
 import cantools
 
-from hil import wire
-from hil.wire import Command, Control, Sample, Status, TruthMsg
+from maglev.hil import wire
+from maglev.hil.wire import Command, Control, Sample, Status, TruthMsg
 
 DBC_PATH = Path(__file__).with_name("maglev.dbc")
 

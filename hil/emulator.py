@@ -1,11 +1,11 @@
-"""The HIL emulator process: the emulated rig (hil.maglev.MaglevRig) served over a serial or CAN link.
+"""The HIL emulator process: the emulated rig (maglev.hil.maglev.MaglevRig) served over a serial or CAN link.
 
 Lockstep: each valid actuator command on the coil channel goes to rig.write_ao_code (the rig's own
 DAC model, then one period of the plant, which saturates to 0..u_max whatever arrives) and is answered
 with the next Sample (+ Truth, + Status when it changed). Only integers cross the link on the data
 path, so a run over a link is bit-identical to the same run on sim://.
 
-Realtime: the plant's clock is the wall clock (hil.clock.Pacer), on a fine fixed step (the rig's dt,
+Realtime: the plant's clock is the wall clock (maglev.hil.clock.Pacer), on a fine fixed step (the rig's dt,
 0.1 ms by default from ``maglev hil serve``). A CONVERT request is answered at once with the sensor
 as it is at that instant, as the PCI-1711's software-triggered conversion is; a coil command holds
 from the instant it arrives. The controller's own loop therefore sets the timing, and no two 1 kHz
@@ -25,7 +25,7 @@ slow) the link's writability, with a timeout at the next thing due (watchdog, de
 status, the idle catch-up of the realtime plant). Events are JSON lines on the log stream; a failed
 event write is counted, never fatal.
 
-Truth tap (optional, ``tap=hil.tap.UdpTap``): the plant's truth as a JSON datagram at most every
+Truth tap (optional, ``tap=maglev.hil.tap.UdpTap``): the plant's truth as a JSON datagram at most every
 ``tap_every_s`` of wall time, sent at the end of a loop turn, after the turn's answers have gone out;
 the socket never blocks and its failures are counted (``tap`` in the exit event).
 """
@@ -38,12 +38,12 @@ import select
 import signal
 import time
 
-from hil import wire
-from hil.clock import Pacer, Watchdog
-from hil.faults import Faults
-from hil.links import PeerGone
-from hil.maglev import ao_volts
-from hil.wire import Command
+from maglev.hil import wire
+from maglev.hil.clock import Pacer, Watchdog
+from maglev.hil.faults import Faults
+from maglev.hil.links import PeerGone
+from maglev.hil.maglev import ao_volts
+from maglev.hil.wire import Command
 
 STATUS_EVERY = 100      # lockstep: periods between unsolicited Status messages
 STATUS_EVERY_S = 0.1    # realtime: seconds between them

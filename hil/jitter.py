@@ -35,7 +35,7 @@ import numpy as np
 
 from collections import deque
 
-from hil.maglev import MaglevRig
+from maglev.hil.maglev import MaglevRig
 
 DISTRIBUTIONS = ("uniform", "gaussian")
 _BLOCK = 4096

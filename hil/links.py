@@ -14,10 +14,10 @@ import select
 import tty
 from collections import deque
 
-from hil import wire
-from hil.can_codec import CanDecoder, CanEncoder, TO_EMULATOR_IDS, open_bus
-from hil.faults import Faults, corrupt_bytes, corrupt_line
-from hil.slcan import SlcanAdapter
+from maglev.hil import wire
+from maglev.hil.can_codec import CanDecoder, CanEncoder, TO_EMULATOR_IDS, open_bus
+from maglev.hil.faults import Faults, corrupt_bytes, corrupt_line
+from maglev.hil.slcan import SlcanAdapter
 
 # About 50 ms of the busiest traffic (slcan with truth at 1 kHz); past it a silent peer costs frames,
 # not memory or time.

@@ -150,7 +150,11 @@ class SensorParams(_FromDict):
 _W1 = math.pi / 10.0
 
 
-def disturbance(case: int, t: float, t_switch: float = 20.0, scale: float = 1.0) -> float:
+#: When each case's disturbance switches on (stage 2 begins), in s: a property of the case.
+DISTURBANCE_ONSET_S = {0: None, 1: 20.0, 2: 20.0}
+
+
+def disturbance(case: int, t: float, t_switch: float = DISTURBANCE_ONSET_S[1], scale: float = 1.0) -> float:
     """External disturbance d(t) in m/s^2, added to h''; zero before t_switch (stage 1); ``scale``
     times the paper's amplitude (PlantParams.disturbance_scale)."""
     if case == 1:

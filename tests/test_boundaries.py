@@ -1,57 +1,177 @@
-"""The package boundaries of docs/architecture.md, Packages, checked on every import statement of the tree."""
+"""The package's shape, checked on every import statement of the tree (docs/architecture.md):
+
+* one import name: nothing of ours imports the bare folder names (tools, hil, drivers, firmware_py);
+* the boundaries: firmware imports only itself, hil never drivers or the tools, drivers only the
+  parts of hil it needs;
+* library code never imports the command line;
+* no import circle anywhere in the package, function-level imports included.
+
+Modules are named as installed: tools/X.py is maglev.X, hil/X.py is maglev.hil.X, and so on.
+"""
 import ast
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-OURS = ("firmware_py", "drivers", "hil", "tools")
-# What each package may import of ours. drivers takes from hil only the plant/rig (for sim://) and
-# the wire protocols (for hil-serial:/hil-can:).
+FOLDERS = {"tools": "maglev", "hil": "maglev.hil", "drivers": "maglev.drivers", "firmware_py": "maglev.firmware"}
+BARE = set(FOLDERS) - {"maglev"}
+# What each part may import of ours, by module-name prefix.
 ALLOWED = {
-    "firmware_py": {"firmware_py"},
-    "hil": {"hil", "firmware_py"},         # never drivers or tools
-    "drivers": {"drivers", "hil.maglev", "hil.jitter", "hil.wire", "hil.can_codec", "hil.slcan"},
-    "tools": set(OURS),
+    "maglev.firmware": ("maglev.firmware",),
+    "maglev.hil": ("maglev.hil", "maglev.firmware"),          # never drivers or the tools
+    "maglev.drivers": ("maglev.drivers", "maglev.hil.card", "maglev.hil.plant", "maglev.hil.params",
+                       "maglev.hil.rig", "maglev.hil.maglev", "maglev.hil.jitter", "maglev.hil.wire",
+                       "maglev.hil.truth", "maglev.hil.can_codec", "maglev.hil.slcan"),
 }
+CLI = "maglev.cli"
+# Developer tools in tools/ that the wheel leaves out.
+DEV = "maglev.dev"
 
 
-def imports(path):
-    tree = ast.parse(path.read_text())
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            for a in node.names:
-                yield a.name
-        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            if node.module == "hil":      # from hil import wire
-                for a in node.names:
-                    yield f"hil.{a.name}"
-            else:
-                yield node.module
-
-
-def violations(package, paths):
-    out = []
-    for path in paths:
-        for name in imports(path):
-            if name.split(".")[0] in OURS and not any(name == a or name.startswith(a + ".") for a in ALLOWED[package]):
-                out.append(f"{path.name} imports {name}")
+def module_files():
+    """{module name: path} for every .py file of the four folders."""
+    out = {}
+    for folder, prefix in FOLDERS.items():
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            rel = path.relative_to(ROOT / folder).with_suffix("")
+            parts = [p for p in rel.parts]
+            if parts[-1] == "__init__":
+                parts = parts[:-1]
+            name = ".".join([prefix, *parts])
+            # maglev.hil etc. come from their own folders, not from tools/hil
+            if folder == "tools" and len(parts) and parts[0] in ("hil", "drivers", "firmware"):
+                raise AssertionError(f"{path} would shadow {name}")
+            out[name] = path
     return out
 
 
-@pytest.mark.parametrize("package", OURS)
-def test_package_imports_respect_the_boundaries(package):
-    bad = violations(package, sorted((ROOT / package).glob("*.py")))
+MODULES = module_files()
+
+
+def is_package(name):
+    return MODULES.get(name, Path()).name == "__init__.py"
+
+
+def raw_imports(path, module):
+    """(imported name, line) for every import statement, relative ones resolved."""
+    package = module if is_package(module) else module.rpartition(".")[0]
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                yield a.name, node.lineno
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[:len(base) - (node.level - 1)]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module
+            for a in node.names:
+                sub = f"{mod}.{a.name}"
+                yield (sub if sub in MODULES else mod), node.lineno
+
+
+def edges(module):
+    """The modules of ours that ``module`` imports (a name of ours that is no module is its package)."""
+    out = set()
+    for name, _ in raw_imports(MODULES[module], module):
+        while name and name not in MODULES and name.startswith("maglev"):
+            name = name.rpartition(".")[0]
+        if name in MODULES and name != module:
+            out.add(name)
+    return out
+
+
+def test_the_tree_is_mapped():
+    assert {"maglev", "maglev.cli", "maglev.hil", "maglev.drivers", "maglev.firmware"} <= set(MODULES)
+
+
+@pytest.mark.parametrize("folder", [*FOLDERS, "tests"])
+def test_no_bare_folder_name_is_imported(folder):
+    bad = []
+    for path in sorted((ROOT / folder).rglob("*.py")):
+        if "node_modules" in path.parts:
+            continue
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names = [node.module]
+            bad += [f"{path.relative_to(ROOT)}:{node.lineno} imports {n}" for n in names if n.split(".")[0] in BARE]
     assert not bad, "\n".join(bad)
 
 
-def test_the_check_sees_a_violation(tmp_path):
-    f = tmp_path / "x.py"
-    f.write_text("import drivers\nfrom hil import emulator\nfrom firmware_py.control import Axis\n")
-    assert violations("hil", [f]) == ["x.py imports drivers"]
-    assert violations("drivers", [f]) == ["x.py imports hil.emulator", "x.py imports firmware_py.control"]
+def violations(prefix):
+    out = []
+    for module, path in MODULES.items():
+        if not (module == prefix or module.startswith(prefix + ".")):
+            continue
+        for name in edges(module):
+            if name.startswith("maglev") and not any(name == a or name.startswith(a + ".") for a in ALLOWED[prefix]):
+                out.append(f"{module} imports {name}")
+    return out
+
+
+@pytest.mark.parametrize("prefix", sorted(ALLOWED))
+def test_package_imports_respect_the_boundaries(prefix):
+    bad = violations(prefix)
+    assert not bad, "\n".join(bad)
+
+
+def test_library_code_never_imports_the_command_line():
+    bad = [f"{m} imports {n}" for m in MODULES if not (m == CLI or m.startswith(CLI + ".") or m == "maglev.__main__"
+                                                      or m.startswith(DEV))
+           for n in edges(m) if n == CLI or n.startswith(CLI + ".")]
+    assert not bad, "\n".join(bad)
+
+
+def cycles(graph):
+    """Every strongly connected component of more than one module (or a module importing itself)."""
+    index, low, stack, on, out = {}, {}, [], set(), []
+    counter = [0]
+
+    def visit(v):   # Tarjan, iterative enough for a tree of a few hundred modules
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1 or v in graph.get(v, ()):
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_import_circle():
+    graph = {m: edges(m) for m in MODULES}
+    found = cycles(graph)
+    assert not found, "import circles:\n" + "\n".join(" <-> ".join(c) for c in found)
+
+
+def test_the_checks_see_a_violation_and_a_circle():
+    assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert cycles({"a": {"b"}, "b": set()}) == []
 
 
 def test_firmware_imports_no_numpy():
-    for path in (ROOT / "firmware_py").glob("*.py"):
-        assert not any(n.split(".")[0] == "numpy" for n in imports(path)), path.name
+    for module, path in MODULES.items():
+        if module.startswith("maglev.firmware"):
+            assert not any(n.split(".")[0] == "numpy" for n, _ in raw_imports(path, module)), module

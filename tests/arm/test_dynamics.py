@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from hil.arm import ArmModel, ArmParams, ArmPlant, disturbance, friction, lumped_uncertainty
+from maglev.hil.arm import ArmModel, ArmParams, ArmPlant, disturbance, friction, lumped_uncertainty
 
 P = ArmParams()
 

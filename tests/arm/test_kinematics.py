@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from hil.arm import ArmModel, ArmParams, inverse_kinematics, reference_path
+from maglev.hil.arm import ArmModel, ArmParams, inverse_kinematics, reference_path
 
 P = ArmParams()
 T = np.arange(0.0, 20.0 + 1e-9, 0.05)

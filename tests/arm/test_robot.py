@@ -6,7 +6,8 @@ import os
 
 import pytest
 
-from tools import cli, robot
+from maglev import cli
+from maglev.experiment import arm as robot
 
 LAWS = ("proposed", "nftsmc1", "nftsmc2")
 FIGS = ("fig3_lumped_uncertainty.png", "fig4_path_3d.png", "fig5_error_x.png", "fig6_error_y.png",

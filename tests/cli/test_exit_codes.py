@@ -1,7 +1,7 @@
 """Every subcommand refuses every kind of bad input the same way: exit status 2, before anything
 starts, with exactly one line on stderr that carries no traceback and no class name.
 
-Each case runs ``python -m tools.cli ...`` as a subprocess from the repository. Where a case could
+Each case runs ``python -m maglev ...`` as a subprocess from the repository. Where a case could
 start a run if it were not refused, its run is made tiny (--duration 0.05), so that a regression
 shows as a wrong status rather than as a long test; the subprocess timeout only guards a hang.
 """
@@ -229,7 +229,7 @@ def test_bad_input_is_refused_with_status_2_and_one_line(argv, files, tmp_path):
     args = expand(argv, files, tmp_path / "out")
     drop = os.geteuid() == 0 and any(str(files["ro"]) in a for a in args)
     env = {k: v for k, v in os.environ.items() if k != "MAGLEV_TRACEBACK"}
-    r = subprocess.run([sys.executable, "-m", "tools.cli", *args], cwd=REPO, capture_output=True, text=True,
+    r = subprocess.run([sys.executable, "-m", "maglev", *args], cwd=REPO, capture_output=True, text=True,
                        stdin=subprocess.DEVNULL, env=env, timeout=HANG_GUARD_S,
                        preexec_fn=without_dac_override if drop else None)
     lines = r.stderr.splitlines()
@@ -240,14 +240,14 @@ def test_bad_input_is_refused_with_status_2_and_one_line(argv, files, tmp_path):
 
 
 def test_the_table_covers_every_subcommand():
-    from tools.cli import SUBCOMMANDS
+    from maglev.cli import SUBCOMMANDS
     covered = {p.values[0][0] for p in CASES}
     assert covered == set(SUBCOMMANDS)
 
 
 @pytest.mark.parametrize("sub", ["run", "jitter", "check"])
 def test_help_shows_daq_as_required(sub):
-    r = subprocess.run([sys.executable, "-m", "tools.cli", sub, "--help"], cwd=REPO, capture_output=True,
+    r = subprocess.run([sys.executable, "-m", "maglev", sub, "--help"], cwd=REPO, capture_output=True,
                        text=True, timeout=HANG_GUARD_S)
     assert r.returncode == 0
     usage = r.stdout.split("\n\n")[0]

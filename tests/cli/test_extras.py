@@ -13,7 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from tools.cli import EXTRAS, SUBCOMMANDS
+from maglev.cli import SUBCOMMANDS
+from maglev.errors import EXTRAS
 
 REPO = Path(__file__).resolve().parents[2]
 HANG_GUARD_S = 120
@@ -23,7 +24,7 @@ def maglev_without(hidden, *argv):
     code = ("import sys\n"
             f"for name in {list(hidden)!r}:\n"
             "    sys.modules[name] = None\n"
-            "from tools.cli import main\n"
+            "from maglev.cli import main\n"
             "sys.exit(main(sys.argv[1:]))\n")
     return subprocess.run([sys.executable, "-c", code, *argv], cwd=REPO, capture_output=True, text=True,
                           stdin=subprocess.DEVNULL, timeout=HANG_GUARD_S)
@@ -60,7 +61,7 @@ def test_every_subcommand_loads_and_shows_its_help_without_the_extras():
 def test_the_core_commands_run_without_the_extras(tmp_path):
     robot = tmp_path / "robot"
     # made with pinocchio, in this process; redrawn below without it
-    from tools.cli import main
+    from maglev.cli import main
     assert main(["robot", "--duration", "0.2", "--no-figures", "--out", str(robot)]) == 0
     runs = [["experiment", "--duration", "0.2", "--format", "svg", "--out", str(tmp_path / "exp")],
             ["run", "--daq", "sim://maglev", "--no-rt", "--duration", "0.2", "--out", str(tmp_path / "run")],
@@ -75,7 +76,7 @@ def test_the_core_commands_run_without_the_extras(tmp_path):
 
 def test_loading_every_subcommand_imports_no_extra():
     code = ("import sys\n"
-            "from tools.cli import SUBCOMMANDS, build_parser\n"
+            "from maglev.cli import SUBCOMMANDS, build_parser\n"
             "for name in SUBCOMMANDS:\n"
             "    build_parser([name])\n"
             f"print(sorted(m for m in {list(EXTRAS)!r} if m in sys.modules))\n")

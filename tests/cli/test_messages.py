@@ -1,4 +1,4 @@
-"""tools.cli: one status per kind of failure, one line per error, and the shared option types."""
+"""maglev.cli: one status per kind of failure, one line per error, and the shared option types."""
 from __future__ import annotations
 
 import argparse
@@ -6,10 +6,11 @@ import os
 
 import pytest
 
-import drivers
-from drivers.rig import RigFileError
-from firmware_py.params import GainError
-from tools import cli, rsswatch
+from maglev import drivers
+from maglev.drivers.rig import RigFileError
+from maglev.firmware.params import GainError
+from maglev import cli
+from maglev.realtime import rsswatch
 
 
 def chained(outer, inner):
@@ -39,22 +40,23 @@ def test_a_new_cause_is_added_once_and_class_names_go():
 
 @pytest.mark.parametrize("exc, status", [
     (cli.UsageError("x"), 2), (RigFileError("x"), 2), (GainError("x"), 2),
-    (drivers.DaqValueError("unknown scheme"), 2), (drivers.DaqRangeError("AI 0 at 4095"), 1),
+    (drivers.DaqRangeError("AI 0 at 4095"), 1), (drivers.DaqValueError("AO 0: 9 V refused"), 1),
     (drivers.DaqLinkError("peer gone"), 1), (RuntimeError("x"), 1), (OSError("x"), 1),
     (KeyboardInterrupt(), 130),
 ])
-def test_exit_status_before_the_run_starts(exc, status):
-    cli._started = False
+def test_exit_status(exc, status):
     assert cli.exit_status(exc) == status
 
 
-def test_a_daq_value_error_after_the_run_started_is_a_fault():
-    cli.run_started()
-    try:
-        assert cli.exit_status(drivers.DaqValueError("AO 0: 9 V refused")) == 1
-        assert cli.exit_status(RigFileError("x")) == 2
-    finally:
-        cli._started = False
+def test_a_daq_value_error_before_the_run_is_a_usage_error_after_it_a_fault():
+    from maglev.errors import refused_before_run
+    with pytest.raises(cli.UsageError, match="unknown scheme"):
+        with refused_before_run():
+            raise drivers.DaqValueError("unknown scheme")
+    with pytest.raises(drivers.DaqRangeError):     # an out-of-range input is the rig's, even this early
+        with refused_before_run():
+            raise drivers.DaqRangeError("AI 0 at 4095")
+    assert cli.exit_status(drivers.DaqValueError("AO 0: 9 V refused")) == 1
 
 
 @pytest.mark.parametrize("kind, good, bad", [

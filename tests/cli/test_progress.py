@@ -1,12 +1,14 @@
-"""Progress bars (tools.progress): on stderr when it is a terminal, absent otherwise, and each bar
+"""Progress bars (maglev.outputs.progress): on stderr when it is a terminal, absent otherwise, and each bar
 counts its command's work to the end."""
 from __future__ import annotations
 
 import io
 import sys
 
-from tools import bench, jitter, progress
-from tools.cli import main as cli
+from maglev.bench import core as bench
+from maglev.realtime import jitter
+from maglev.outputs import progress
+from maglev.cli import main as cli
 
 
 class Terminal(io.StringIO):

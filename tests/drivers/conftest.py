@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-import drivers
+from maglev import drivers
 
 HERE = Path(__file__).resolve().parent
 

@@ -8,9 +8,9 @@ import os
 
 import pytest
 
-import drivers
-from drivers import DaqClosedError, DaqError, DaqRangeError, DaqValueError
-from hil.maglev import ai_volts, ao_code
+from maglev import drivers
+from maglev.drivers import DaqClosedError, DaqError, DaqRangeError, DaqValueError
+from maglev.hil.maglev import ai_volts, ao_code
 
 def test_real_card():
     """The suite also runs on a real card (the "real" backend) when MAGLEV_TEST_DAQ names one."""

@@ -10,10 +10,10 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-import drivers
-from drivers import (PCI1711, DaqClosedError, DaqDeviceError, DaqError, DaqLibraryError, DaqLinkError,
+from maglev import drivers
+from maglev.drivers import (PCI1711, DaqClosedError, DaqDeviceError, DaqError, DaqLibraryError, DaqLinkError,
                      DaqProtocolError, DaqRangeError, DaqTimeoutError, DaqValueError, Range)
-from hil.maglev import ai_code, ai_volts, ao_code
+from maglev.hil.maglev import ai_code, ai_volts, ao_code
 
 
 def test_pci1711_description():
@@ -108,12 +108,12 @@ def test_accepted_options_lets_callers_pass_only_what_a_backend_takes():
 
 
 def test_registry_and_lazy_imports():
-    assert drivers.BACKENDS == {"sim": "drivers.sim:SimDAQ", "comedi": "drivers.comedi:ComediDAQ",
-                                "hil-serial": "drivers.hil_serial:HilSerialDAQ",
-                                "hil-can": "drivers.hil_can:HilCanDAQ"}
-    code = ("import sys, drivers, drivers.rig; "
-            "print(sorted(m for m in ('drivers.sim', 'drivers.comedi', 'drivers.hil_serial', 'drivers.hil_can', "
-            "'hil.maglev', 'numpy', 'ctypes') if m in sys.modules))")
+    assert drivers.BACKENDS == {"sim": "maglev.drivers.sim:SimDAQ", "comedi": "maglev.drivers.comedi:ComediDAQ",
+                                "hil-serial": "maglev.drivers.hil_serial:HilSerialDAQ",
+                                "hil-can": "maglev.drivers.hil_can:HilCanDAQ"}
+    code = ("import sys, drivers, maglev.drivers.rig; "
+            "print(sorted(m for m in ('maglev.drivers.sim', 'maglev.drivers.comedi', 'maglev.drivers.hil_serial', 'maglev.drivers.hil_can', "
+            "'maglev.hil.maglev', 'numpy', 'ctypes') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
 

@@ -1,11 +1,11 @@
-"""`maglev check`, run in process through tools.cli.main, against sim:// and the simulated card."""
+"""`maglev check`, run in process through maglev.cli.main, against sim:// and the simulated card."""
 from __future__ import annotations
 
 import errno
 
 import pytest
 
-from tools.cli import main
+from maglev.cli import main
 
 
 def run(capsys, *args):

@@ -8,8 +8,8 @@ import math
 
 import pytest
 
-import drivers
-from drivers import (PCI1711, DaqDeviceError, DaqLibraryError, DaqRangeError, DaqTimeoutError,
+from maglev import drivers
+from maglev.drivers import (PCI1711, DaqDeviceError, DaqLibraryError, DaqRangeError, DaqTimeoutError,
                      DaqValueError)
 
 

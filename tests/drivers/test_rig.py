@@ -6,9 +6,9 @@ import re
 
 import pytest
 
-from drivers.rig import Calibration, Rig, RigFileError, RigMap, SafetyLimits
-from hil.maglev import PlantParams, SensorParams
-from tools.rigfile import RIGS_DIR, bundled_rigs, load_rig
+from maglev.drivers.rig import Calibration, Rig, RigFileError, RigMap, SafetyLimits
+from maglev.hil.maglev import PlantParams, SensorParams
+from maglev.config.rigfile import RIGS_DIR, bundled_rigs, load_rig
 
 EXAMPLE = RIGS_DIR / "feedback-33-942.toml"
 

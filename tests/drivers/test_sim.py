@@ -5,10 +5,10 @@ import gc
 
 import pytest
 
-import drivers
-from drivers import DaqValueError
-from drivers.rig import RigMap
-from hil.maglev import PlantParams, SensorParams, Truth
+from maglev import drivers
+from maglev.drivers import DaqValueError
+from maglev.drivers.rig import RigMap
+from maglev.hil.maglev import PlantParams, SensorParams, Truth
 
 
 def test_lockstep_one_coil_write_is_one_period():
@@ -83,9 +83,9 @@ def test_a_higher_resolution_sensor_adc_changes_the_board_maxdata():
     ("sim://elsewhere", {}, "unknown sim target 'elsewhere'; valid: maglev"),
     ("sim://maglev?case=3", {}, "disturbance case must be 0, 1 or 2, got 3"),
     ("sim://maglev?dt=-1", {}, "dt: must satisfy > 0"),
-    ("sim://maglev", {"sensor": "loud"}, "sensor must be a hil.maglev.SensorParams"),
+    ("sim://maglev", {"sensor": "loud"}, "sensor must be a maglev.hil.maglev.SensorParams"),
     ("sim://maglev", {"plant": 3}, "params must be a PlantParams"),
-    ("sim://maglev", {"rig_map": {"ai_channel": 1}}, "rig_map must be a drivers.rig.RigMap"),
+    ("sim://maglev", {"rig_map": {"ai_channel": 1}}, "rig_map must be a maglev.drivers.rig.RigMap"),
 ])
 def test_bad_sim_options(url, kwargs, match):
     with pytest.raises(DaqValueError, match=match):

@@ -7,13 +7,13 @@ from array import array
 import pytest
 from fakes import FakeClock, ScriptedBody
 
-import drivers
-from firmware_py.differentiator import FilteredDifference
-from firmware_py.executive import Executive
-from firmware_py.params import make_maglev_controller
-from firmware_py.period import ControlPeriod, LogRing
-from firmware_py.reference import Reference
-from tools.rigfile import load_rig
+from maglev import drivers
+from maglev.firmware.differentiator import FilteredDifference
+from maglev.firmware.executive import Executive
+from maglev.firmware.params import make_maglev_controller
+from maglev.firmware.period import ControlPeriod, LogRing
+from maglev.firmware.reference import Reference
+from maglev.config.rigfile import load_rig
 
 P = 1e-3
 

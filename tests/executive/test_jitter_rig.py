@@ -1,18 +1,18 @@
-"""Jitter injection (hil.jitter.JitteredRig): reproducible, zero spread == plain lockstep bit for bit,
+"""Jitter injection (maglev.hil.jitter.JitteredRig): reproducible, zero spread == plain lockstep bit for bit,
 delays inside the period, the previous voltage held until the actuation instant, and the sweep's
 doubling-spread arithmetic."""
 import numpy as np
 import pytest
 
-import drivers
-from firmware_py.differentiator import FilteredDifference
-from firmware_py.params import make_maglev_controller
-from firmware_py.period import NCOL, ControlPeriod, LogRing
-from firmware_py.reference import Reference
-from hil.jitter import JitteredRig
-from hil.maglev import MaglevPlant, MaglevRig
-from tools.jitter import doubling_spread, parse_spreads
-from tools.rigfile import load_rig
+from maglev import drivers
+from maglev.firmware.differentiator import FilteredDifference
+from maglev.firmware.params import make_maglev_controller
+from maglev.firmware.period import NCOL, ControlPeriod, LogRing
+from maglev.firmware.reference import Reference
+from maglev.hil.jitter import JitteredRig
+from maglev.hil.maglev import MaglevPlant, MaglevRig
+from maglev.realtime.jitter import doubling_spread, parse_spreads
+from maglev.config.rigfile import load_rig
 
 DT = 1e-3
 N = 3000   # 3 s: lift-off and tracking, enough to show any difference

@@ -11,13 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from firmware_py.executive import realtime_setup
-from firmware_py.period import LOG_COLUMNS
-from tools import cli
-from tools.run import Session
+from maglev.firmware.executive import realtime_setup
+from maglev.firmware.period import LOG_COLUMNS
+from maglev import cli
+from maglev.realtime.session import Session
 
 ROOT = Path(__file__).resolve().parents[2]
-MAGLEV = [sys.executable, "-m", "tools.cli"]
+MAGLEV = [sys.executable, "-m", "maglev"]
 
 
 def test_smoke_two_seconds_at_1khz_on_sim(tmp_path):
@@ -56,7 +56,7 @@ def test_run_writes_the_experiment_outputs_plus_timing(tmp_path, capsys):
     out = tmp_path / "run"
     rc = cli.main(["run", "--daq", "sim://maglev", "--duration", "0.3", "--no-rt", "--out", str(out)])
     assert rc == 0
-    # (tools.experiment.plot_experiment's Fig 15 needs more than 1 s of log; Figs 12-14 do not.)
+    # (maglev.experiment.core.plot_experiment's Fig 15 needs more than 1 s of log; Figs 12-14 do not.)
     for name in ("proposed.csv", "metrics.json", "timing.json", "fig12_position.png", "fig13_error.png",
                  "fig14_voltage.png"):
         assert (out / name).stat().st_size > 0, name
@@ -136,13 +136,13 @@ def test_sweep_cli_short(tmp_path):
 
 def test_sweep_refuses_a_duration_without_stage_2(tmp_path):
     with pytest.raises(cli.UsageError, match="stage 2"):
-        from tools import jitter
+        from maglev.realtime import jitter
         jitter.main(cli.build_parser(["jitter"]).parse_args(
             ["jitter", "--sweep", "--spreads", "0,300", "--duration", "21", "--out", str(tmp_path)]))
 
 
 def test_baseline_measures_the_empty_loop():
-    from tools.jitter import measure
+    from maglev.realtime.jitter import measure
     j, s = measure(None, rate=1000.0, duration=0.2, wait="sleep", rt=False)
     assert j["samples"] + j["skipped"] == 200 and j["daq"] is None
     assert j["compute_us"]["p50"] < 50.0 and j["io_us"]["max"] == 0.0

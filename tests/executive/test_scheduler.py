@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from fakes import FakeClock, ScriptedBody
 
-from firmware_py.executive import Executive
+from maglev.firmware.executive import Executive
 
 P = 1e-3
 

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from firmware_py.executive import Histogram, TimingStats
+from maglev.firmware.executive import Histogram, TimingStats
 
 W = 0.25e-6
 

@@ -1,7 +1,7 @@
 """maglev bench writes the documented keys (what the figures are is its business: nothing here times)."""
 import json
 
-from tools.cli import main as cli
+from maglev.cli import main as cli
 
 
 def test_bench_writes_the_documented_keys(tmp_path, capsys):
@@ -15,7 +15,7 @@ def test_bench_writes_the_documented_keys(tmp_path, capsys):
     r = res["step_ratio_vs_simple_pid"]["proposed"]
     assert abs(r - res["controller_step_us"]["proposed"] / res["simple_pid_step_us"]) < 1e-12
     assert set(res["driver_call_us"]) == {"read_ai", "write_ao_aux"} and min(res["driver_call_us"].values()) > 0
-    from tools.estimators import COMMON_ESTIMATOR, DEFAULT_ESTIMATORS
+    from maglev.experiment.estimators import COMMON_ESTIMATOR, DEFAULT_ESTIMATORS
     assert set(res["estimator_step_us"]) == set(DEFAULT_ESTIMATORS.values()) | {COMMON_ESTIMATOR}
     assert min(res["estimator_step_us"].values()) > 0
     assert "x simple-pid" in capsys.readouterr().out

@@ -5,11 +5,11 @@ import math
 
 import pytest
 
-from firmware_py.differentiator import (FilteredDifference, FirstOrderDifference, Levant, make_estimator,
+from maglev.firmware.differentiator import (FilteredDifference, FirstOrderDifference, Levant, make_estimator,
                                         spec_of)
-from tools import estimators
-from tools.cli import UsageError
-from tools.cli import main as cli
+from maglev.experiment import estimators
+from maglev.cli import UsageError
+from maglev.cli import main as cli
 
 DT = 1e-3
 

@@ -4,9 +4,9 @@ import json
 import numpy as np
 import pytest
 
-from firmware_py.period import LOG_COLUMNS, LOG_UNITS
-from tools import experiment
-from tools.cli import main as cli
+from maglev.firmware.period import LOG_COLUMNS, LOG_UNITS
+from maglev.experiment import core as experiment
+from maglev.cli import main as cli
 
 KEYS = {"convergence_time_s", "rms_error_m", "max_error_m", "chattering_v_per_s", "saturation_fraction",
         "observer_rms", "settling_bound_s"}
@@ -129,8 +129,8 @@ def test_gain_file_overrides_and_refusals(tmp_path):
 
 def test_ctrl_c_mid_run_keeps_the_log_and_leaves_the_coil_at_zero(tmp_path, monkeypatch):
     """Ctrl-C arrives at t = 0.5 s (raised from inside the period, where a signal would land)."""
-    import drivers.sim
-    from firmware_py import reference
+    import maglev.drivers.sim
+    from maglev.firmware import reference
 
     real_eval = reference.Reference.eval
     last_coil = {}
@@ -141,13 +141,13 @@ def test_ctrl_c_mid_run_keeps_the_log_and_leaves_the_coil_at_zero(tmp_path, monk
         return real_eval(self, t)
 
     monkeypatch.setattr(reference.Reference, "eval", eval_)
-    real_close = drivers.sim.SimDAQ._close
+    real_close = maglev.drivers.sim.SimDAQ._close
 
     def close(self):
         last_coil["volts"] = self.emulator.ao_out_volts[self.coil_channel]
         real_close(self)
 
-    monkeypatch.setattr(drivers.sim.SimDAQ, "_close", close)
+    monkeypatch.setattr(maglev.drivers.sim.SimDAQ, "_close", close)
     with pytest.raises(KeyboardInterrupt):
         experiment.run_experiment(case=1, duration=2.0, out=tmp_path, figures=False)
     m = json.loads((tmp_path / "metrics.json").read_text())
@@ -159,7 +159,7 @@ def test_ctrl_c_mid_run_keeps_the_log_and_leaves_the_coil_at_zero(tmp_path, monk
 
 
 def test_safety_window_trip_is_named_and_keeps_the_log(tmp_path):
-    from tools.rigfile import Rig, SafetyLimits
+    from maglev.config.rigfile import Rig, SafetyLimits
     rig = Rig(safety=SafetyLimits(h_min_m=0.0015, h_max_m=0.0255))   # the stand (26 mm) is outside
     with pytest.raises(experiment.RunAborted, match="outside the safety window"):
         experiment.run_experiment(case=1, duration=1.0, out=tmp_path, rig=rig, figures=False)

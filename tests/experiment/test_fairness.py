@@ -8,7 +8,7 @@ fo:5ms), and svf:120, where the scan finds the baselines at their best among the
 asserted is the paper's claim, not which estimator wins the scan."""
 import pytest
 
-from tools import estimators
+from maglev.experiment import estimators
 
 SUBSET = ("svf:20", "svf:30", "svf:120", "svf:200", "fo:1ms", "fo:3ms", "fo:5ms", "fo:10ms")
 BASELINES = ("nftsmc1", "nftsmc2")

@@ -1,11 +1,12 @@
-"""tools.figures and ``maglev plot``: what is drawn, in which format, from which files (short runs)."""
+"""maglev.outputs.figures and ``maglev plot``: what is drawn, in which format, from which files (short runs)."""
 import json
 
 import numpy as np
 import pytest
 
-from tools import experiment, figures
-from tools.cli import main as cli
+from maglev.experiment import core as experiment
+from maglev.outputs import figures
+from maglev.cli import main as cli
 
 EXPERIMENT_FIGS = ("fig12_position", "fig13_error", "fig14_voltage", "fig15_observer", "fig16_adaptive_gain")
 ROBOT_FIGS = ("fig3_lumped_uncertainty", "fig4_path_3d", "fig5_error_x", "fig6_error_y", "fig7_error_z",

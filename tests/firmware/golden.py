@@ -1,8 +1,9 @@
 """The golden trace: recorded position samples driven through the firmware step path (differentiator,
 reference, controller) for each controller, outputs compared bit for bit.
 
-DRIVER is plain MicroPython-compatible source, executed as-is by CPython (tests/firmware) and by
-MicroPython (tests/micropython), so both run literally the same loop. Every float crosses as its
+DRIVER is plain MicroPython-compatible source, executed by CPython (tests/firmware) and by MicroPython
+(tests/micropython), so both run literally the same loop. Only the package's name differs: a board's
+bundle holds it as ``firmware_py``, the PC's install as ``maglev.firmware``. Every float crosses as its
 IEEE-754 bytes (hex), never as decimal text, so nothing is lost in parsing.
 """
 import binascii
@@ -11,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware_py.params import TABLE2, MaglevModel, axis_spec
+from maglev.firmware.params import TABLE2, MaglevModel, axis_spec
 
 GOLDEN = Path(__file__).parent / "golden" / "maglev_trace.npz"
 DT = 1e-3
@@ -87,7 +88,7 @@ def call_source(name, h):
 
 def run_cpython(name, h):
     ns = {}
-    exec(DRIVER, ns)
+    exec(DRIVER.replace("from firmware_py", "from maglev.firmware"), ns)
     out = eval(call_source(name, h), ns)
     return np.frombuffer(bytes(out), dtype="<f8").reshape(len(h), len(OUTPUTS))
 
@@ -121,7 +122,7 @@ def run_in_subprocess(libm):
 
 
 if __name__ == "__main__":
-    from firmware_py import libm as _libm
+    from maglev.firmware import libm as _libm
     h, _ = load()
     for name in TRACES:
         print(name, run_cpython(name, h).tobytes().hex())

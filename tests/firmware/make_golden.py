@@ -11,7 +11,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 import golden  # noqa: E402
-from tools.experiment import run_controller  # noqa: E402
+from maglev.experiment.core import run_controller  # noqa: E402
 
 log = run_controller("proposed", case=golden.CASE, duration=golden.N_STEPS * golden.DT, dt=golden.DT, seed=0)
 h = log[:, 2].copy()

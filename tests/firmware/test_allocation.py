@@ -11,10 +11,10 @@ import tracemalloc
 import pytest
 
 import golden
-from firmware_py.differentiator import FilteredDifference, make_estimator
-from firmware_py.params import make_arm_controller, make_maglev_controller
-from firmware_py.period import ControlPeriod, LogRing
-from firmware_py.reference import Reference
+from maglev.firmware.differentiator import FilteredDifference, make_estimator
+from maglev.firmware.params import make_arm_controller, make_maglev_controller
+from maglev.firmware.period import ControlPeriod, LogRing
+from maglev.firmware.reference import Reference
 
 N = 10_000
 

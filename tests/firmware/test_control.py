@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 import paper_np as P
-from firmware_py.control import StepInputError
-from firmware_py.params import (TABLE1, TABLE2, GainError, MaglevModel, Nftsmc1Gains, ProposedGains,
+from maglev.firmware.control import StepInputError
+from maglev.firmware.params import (TABLE1, TABLE2, GainError, MaglevModel, Nftsmc1Gains, ProposedGains,
                                 make_arm_controller, make_maglev_controller)
 
 RNG = np.random.default_rng(7)
@@ -183,8 +183,8 @@ def test_eq11_gains_change_no_output_bit(form):
     """(11)'s N3 cancels in varpi (firmware_py/control.py): other (11) gains, the same bits of u, u_d,
     Delta_hat, Delta* and s over the golden trace's 4000 recorded positions (lift-off included)."""
     import golden
-    from firmware_py.differentiator import FilteredDifference
-    from firmware_py.reference import Reference
+    from maglev.firmware.differentiator import FilteredDifference
+    from maglev.firmware.reference import Reference
 
     h, _ = golden.load()
     base = TABLE2["proposed"].replace(observer_form=form)
@@ -223,8 +223,8 @@ def test_baselines_expose_no_estimate(law):
 @pytest.mark.parametrize("law", ["nftsmc1", "nftsmc2"])
 def test_baseline_logs_carry_nan_delta_hat(law):
     """Through the ControlPeriod's log row: the Delta_hat column is NaN for a baseline, every row."""
-    from firmware_py.period import LOG_COLUMNS
-    from tools.experiment import run_controller
+    from maglev.firmware.period import LOG_COLUMNS
+    from maglev.experiment.core import run_controller
 
     log = run_controller(law, case=1, duration=0.5, seed=0)
     assert np.isnan(log[:, LOG_COLUMNS.index("Delta_hat")]).all()

@@ -4,8 +4,9 @@ import math
 import numpy as np
 import pytest
 
-from firmware_py import bounds, fmath
-from firmware_py.params import TABLE1, TABLE2, make_axis
+from maglev.firmware import bounds
+from maglev.firmware import fmath
+from maglev.firmware.params import TABLE1, TABLE2, make_axis
 
 
 def settle_time(rate, q0, dt=1e-5, t_max=20.0, tol=1e-7):

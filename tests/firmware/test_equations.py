@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 import paper_np as P
-from firmware_py import fmath
-from firmware_py.control import LinearAxis, NftsmAxis
-from firmware_py.fmath import epsilon_of
-from firmware_py.params import TABLE1, TABLE2, make_axis
+from maglev.firmware import fmath
+from maglev.firmware.control import LinearAxis, NftsmAxis
+from maglev.firmware.fmath import epsilon_of
+from maglev.firmware.params import TABLE1, TABLE2, make_axis
 
 RNG = np.random.default_rng(20261212)
 # Errors and rates spanning the rig (um..mm, mm/s..m/s) and beyond (up to 1e2).

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 import golden
-from firmware_py.params import TABLE2, make_maglev_controller
+from maglev.firmware.params import TABLE2, make_maglev_controller
 
 
 @pytest.mark.parametrize("name", list(golden.TRACES))
@@ -25,8 +25,8 @@ def test_golden_trace_with_portable_libm_bit_for_bit():
 def test_golden_driver_builds_what_the_factory_builds():
     """The driver builds controllers from plain specs; they must step exactly like make_maglev_controller's."""
     h, traces = golden.load()
-    from firmware_py.differentiator import FilteredDifference
-    from firmware_py.reference import Reference
+    from maglev.firmware.differentiator import FilteredDifference
+    from maglev.firmware.reference import Reference
     c = make_maglev_controller("proposed", golden.DT, gains=TABLE2["proposed"])
     d, r = FilteredDifference(golden.DT, golden.CUTOFF_HZ), Reference(golden.CASE)
     u = [c.step(x, d.step(x), r.eval(k * golden.DT), r.rd, r.rdd) for k, x in enumerate(h[:500])]

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from firmware_py import libm
+from maglev.firmware import libm
 
 RNG = np.random.default_rng(11)
 

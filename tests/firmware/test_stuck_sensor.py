@@ -1,15 +1,15 @@
-"""The firmware's own stuck-sensor check (firmware_py.period.ControlPeriod): a reading frozen while the
+"""The firmware's own stuck-sensor check (maglev.firmware.period.ControlPeriod): a reading frozen while the
 coil works ends the run at 0 V with a named error; a live, noisy sensor never trips it."""
 from __future__ import annotations
 
 import pytest
 
-import drivers
-from firmware_py.differentiator import make_estimator
-from firmware_py.params import make_maglev_controller
-from firmware_py.period import STUCK_S, ControlPeriod, SafetyTrip, SensorStuck, stuck_periods
-from firmware_py.reference import Reference
-from tools.rigfile import load_rig
+from maglev import drivers
+from maglev.firmware.differentiator import make_estimator
+from maglev.firmware.params import make_maglev_controller
+from maglev.firmware.period import STUCK_S, ControlPeriod, SafetyTrip, SensorStuck, stuck_periods
+from maglev.firmware.reference import Reference
+from maglev.config.rigfile import load_rig
 
 DT = 1e-3
 

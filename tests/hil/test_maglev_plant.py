@@ -1,11 +1,11 @@
-"""Plant physics of hil.maglev: eq (40), stops, saturation, coil lag, RK4, disturbances, params."""
+"""Plant physics of maglev.hil.maglev: eq (40), stops, saturation, coil lag, RK4, disturbances, params."""
 import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from hil.maglev import MaglevPlant, MaglevRig, PlantParams, SensorParams, disturbance
+from maglev.hil.maglev import MaglevPlant, MaglevRig, PlantParams, SensorParams, disturbance
 
 G = 9.81
 GAMMA = 1.34557e-3
@@ -310,8 +310,8 @@ def test_delta_true_with_coil_lag_uses_the_effective_voltage():
 def test_delta_true_is_continuous_through_lift_off_in_a_closed_loop_run():
     """The proposed controller lifts the ball off the stand within the first 0.2 s; the logged
     Delta_true never jumps by anything like g from one period to the next."""
-    from firmware_py.period import LOG_COLUMNS
-    from tools.experiment import run_controller
+    from maglev.firmware.period import LOG_COLUMNS
+    from maglev.experiment.core import run_controller
     log = run_controller("proposed", case=1, duration=0.5, seed=0)
     h, dt = log[:, LOG_COLUMNS.index("h_true")], log[:, LOG_COLUMNS.index("Delta_true")]
     assert h[0] == 0.026 and h[-1] < 0.02                        # it did lift off

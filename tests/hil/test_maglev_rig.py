@@ -1,10 +1,10 @@
-"""The emulated rig of hil.maglev: sensor, ADC/DAC conversions, sample-and-hold, lockstep, determinism."""
+"""The emulated rig of maglev.hil.maglev: sensor, ADC/DAC conversions, sample-and-hold, lockstep, determinism."""
 import math
 import statistics
 
 import pytest
 
-from hil.maglev import (AI_RANGES, AO_RANGES, MaglevRig, SensorParams, Truth, ai_code, ai_volts,
+from maglev.hil.maglev import (AI_RANGES, AO_RANGES, MaglevRig, SensorParams, Truth, ai_code, ai_volts,
                         ao_code, ao_volts)
 
 H_REF = 0.015

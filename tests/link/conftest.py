@@ -11,9 +11,10 @@ from pathlib import Path
 
 import pytest
 
-from hil import emulator, links
-from hil.faults import Faults
-from hil.maglev import MaglevRig
+from maglev.hil import emulator
+from maglev.hil import links
+from maglev.hil.faults import Faults
+from maglev.hil.maglev import MaglevRig
 
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(Path(__file__).parent))   # lockstep.py, the tests' shared drive pattern
@@ -69,10 +70,10 @@ def served():
 
 
 class Served:
-    """`python -m tools.cli hil serve ...` as a subprocess; .url from its first stdout line."""
+    """`python -m maglev hil serve ...` as a subprocess; .url from its first stdout line."""
 
     def __init__(self, *args):
-        self.proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "hil", "serve", *args],
+        self.proc = subprocess.Popen([sys.executable, "-m", "maglev", "hil", "serve", *args],
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
         self._seen = []
         line = self.proc.stdout.readline()
@@ -117,7 +118,7 @@ class RunProcess:
     after 60 s (a hung run fails its test instead of hanging the suite)."""
 
     def __init__(self, url, out):
-        self.proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "run", "--daq", url, "--duration", "20",
+        self.proc = subprocess.Popen([sys.executable, "-m", "maglev", "run", "--daq", url, "--duration", "20",
                                       "--out", str(out), "--no-figures"], cwd=REPO, stderr=subprocess.PIPE,
                                      text=True)
         self.seen = []

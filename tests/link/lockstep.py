@@ -1,5 +1,5 @@
 """The lockstep pattern the bit-exactness tests drive every link with, and its sim:// reference."""
-import drivers
+from maglev import drivers
 
 
 def drive(daq, n):

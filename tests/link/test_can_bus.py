@@ -11,10 +11,12 @@ import can
 import pytest
 from lockstep import drive, reference
 
-import drivers
-from drivers import hil_can
-from hil import can_codec, links, wire
-from hil.faults import Faults
+from maglev import drivers
+from maglev.drivers import hil_can
+from maglev.hil import can_codec
+from maglev.hil import links
+from maglev.hil import wire
+from maglev.hil.faults import Faults
 
 
 def _free_udp_port() -> int:

@@ -11,10 +11,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hil import can_codec, emulator, wire
-from hil.can_codec import CanDecoder, CanEncoder
-from hil.slcan import SlcanAdapter, slcan_line
-from hil.wire import Command, Control, Sample
+from maglev.hil import can_codec
+from maglev.hil import emulator
+from maglev.hil import wire
+from maglev.hil.can_codec import CanDecoder, CanEncoder
+from maglev.hil.slcan import SlcanAdapter, slcan_line
+from maglev.hil.wire import Command, Control, Sample
 
 DB = cantools.database.load_file(str(can_codec.DBC_PATH), strict=True)
 OPS_WITH_ARG = {wire.OP_RESET, wire.OP_CASE, wire.OP_AI_CONFIG, wire.OP_TRUTH, wire.OP_CONVERT}

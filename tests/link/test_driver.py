@@ -9,11 +9,13 @@ import tty
 
 import pytest
 
-import drivers
-from hil import emulator, links, wire
-from hil.faults import Faults, parse_fault_spec
-from hil.maglev import MaglevRig
-from hil.slcan import slcan_line
+from maglev import drivers
+from maglev.hil import emulator
+from maglev.hil import links
+from maglev.hil import wire
+from maglev.hil.faults import Faults, parse_fault_spec
+from maglev.hil.maglev import MaglevRig
+from maglev.hil.slcan import slcan_line
 
 LINKS = ["serial", "can"]
 

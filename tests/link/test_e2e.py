@@ -1,4 +1,4 @@
-"""End to end, with `maglev hil serve` spawned as a real subprocess (sys.executable -m tools.cli)."""
+"""End to end, with `maglev hil serve` spawned as a real subprocess (sys.executable -m maglev)."""
 from __future__ import annotations
 
 import json
@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 from lockstep import drive, reference
 
-import drivers
-from hil import wire
+from maglev import drivers
+from maglev.hil import wire
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -32,7 +32,7 @@ def test_lockstep_sequence_identical_to_sim(serve, link):
 
 def test_experiment_metrics_bit_identical_on_both_links(serve, tmp_path):
     """5 s of the proposed controller: metrics.json from sim:// and over each link, byte for byte."""
-    from tools.experiment import run_experiment
+    from maglev.experiment.core import run_experiment
 
     def metrics(daq, sub):
         kw = {} if daq.startswith("sim:") else {"daq_kwargs": {"timeout": 1.0}}
@@ -196,7 +196,7 @@ def test_freeze_fault_reaches_the_driver_as_a_fault(serve):
 ])
 def test_bad_options_one_line_exit_2_or_1(args, what):
     link = "can" if "--port" in args else "serial"
-    r = subprocess.run([sys.executable, "-m", "tools.cli", "hil", "serve", "--link", link, *args], cwd=REPO,
+    r = subprocess.run([sys.executable, "-m", "maglev", "hil", "serve", "--link", link, *args], cwd=REPO,
                        capture_output=True, text=True, timeout=30)
     assert r.returncode in (1, 2) and r.stdout == ""
     assert len(r.stderr.strip().splitlines()) == 1 and what in r.stderr and "Traceback" not in r.stderr
@@ -212,7 +212,7 @@ def test_socketcan_vcan0_unchanged(serve):
 
 
 def test_bench_link_reports_both_links_and_the_raw_pty():
-    from tools.hil_cmd import bench_link
+    from maglev.cli.hil import bench_link
 
     r = bench_link(duration_s=0.6)
     for key in ("serial", "can", "raw_pty"):

@@ -1,4 +1,4 @@
-"""The emulator core (hil.emulator.Emulator) behind an in-memory port: lockstep replies identical to
+"""The emulator core (maglev.hil.emulator.Emulator) behind an in-memory port: lockstep replies identical to
 the rig, the watchdog on an injected clock, control messages, fault injection, and fuzzed input
 that never reaches the plant."""
 from __future__ import annotations
@@ -7,14 +7,15 @@ import random
 
 import pytest
 
-from hil import links, wire
-from hil.can_codec import CanEncoder
-from hil.emulator import Emulator
-from hil.faults import Faults, parse_fault_spec
-from hil.links import SerialLink, SlcanPtyLink
-from hil.slcan import slcan_line
-from hil.maglev import MaglevRig
-from hil.wire import Command, Control, Sample, Status, TruthMsg
+from maglev.hil import links
+from maglev.hil import wire
+from maglev.hil.can_codec import CanEncoder
+from maglev.hil.emulator import Emulator
+from maglev.hil.faults import Faults, parse_fault_spec
+from maglev.hil.links import SerialLink, SlcanPtyLink
+from maglev.hil.slcan import slcan_line
+from maglev.hil.maglev import MaglevRig
+from maglev.hil.wire import Command, Control, Sample, Status, TruthMsg
 
 
 class MemPort:

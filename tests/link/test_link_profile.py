@@ -1,9 +1,9 @@
-"""tools.link_profile: the one-process round trips that profiles and instruction counts are taken on."""
+"""maglev.bench.link_profile: the one-process round trips that profiles and instruction counts are taken on."""
 from __future__ import annotations
 
 import pytest
 
-from tools import link_profile
+from maglev.bench import link_profile
 
 
 @pytest.mark.parametrize("kind", ["serial", "can"])

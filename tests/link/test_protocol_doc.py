@@ -1,5 +1,5 @@
 """docs/protocol.md read as a firmware author reads it: its CRC parameters, payload layouts and test
-vectors, each checked against hil.wire and hil.can_codec (encode and decode), so the document
+vectors, each checked against maglev.hil.wire and maglev.hil.can_codec (encode and decode), so the document
 cannot drift from the code."""
 from __future__ import annotations
 
@@ -12,9 +12,10 @@ from pathlib import Path
 import pytest
 from cobs import cobs as cobs_pkg
 
-from hil import can_codec, wire
-from hil.slcan import slcan_line
-from tools import protocol_doc
+from maglev.hil import can_codec
+from maglev.hil import wire
+from maglev.hil.slcan import slcan_line
+from maglev.dev import protocol_doc
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "protocol.md"
 TEXT = DOC.read_text()
@@ -34,7 +35,7 @@ def _message(text: str):
 
 
 def test_the_generated_sections_are_what_the_code_generates():
-    assert protocol_doc.stale_sections(TEXT) == [], "run python -m tools.protocol_doc --write"
+    assert protocol_doc.stale_sections(TEXT) == [], "run python -m maglev.dev.protocol_doc --write"
 
 
 def _crc_from_parameters(p: dict, data: bytes) -> int:
@@ -129,7 +130,7 @@ _TYPES = {"u8": "B", "u16": "H", "u32": "I", "i64": "q", "f64": "d"}
 
 
 def _layouts():
-    """<!-- layout: NAME --> then a table: the NAME struct of hil.wire and the table's type column."""
+    """<!-- layout: NAME --> then a table: the NAME struct of maglev.hil.wire and the table's type column."""
     for name, table in re.findall(r"<!-- layout: (\w+) -->\n((?:\|.*\n)+)", TEXT):
         rows = [r.split("|")[1:-1] for r in table.strip().splitlines()[2:]]
         yield name, [r[2].strip() for r in rows], [int(r[1]) for r in rows]

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-import drivers
-from hil import wire
+from maglev import drivers
+from maglev.hil import wire
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -123,7 +123,7 @@ def test_commands_on_ao1_alone_do_not_keep_the_coil_on(served):
 
 def test_experiment_refuses_a_realtime_emulator_up_front(serve, tmp_path):
     emu = serve("--link", "serial", "--mode", "realtime")
-    r = subprocess.run([sys.executable, "-m", "tools.cli", "experiment", "--daq", emu.url, "--out", str(tmp_path)],
+    r = subprocess.run([sys.executable, "-m", "maglev", "experiment", "--daq", emu.url, "--out", str(tmp_path)],
                        cwd=REPO, capture_output=True, text=True, timeout=60)
     assert r.returncode == 2, r.stderr
     assert "maglev run" in r.stderr and len(r.stderr.strip().splitlines()) == 1
@@ -134,7 +134,7 @@ def test_experiment_refuses_a_realtime_emulator_up_front(serve, tmp_path):
 def test_maglev_run_against_a_realtime_emulator_completes_and_counts_lateness(serve, tmp_path, link):
     emu = serve("--link", link, "--mode", "realtime")
     out = tmp_path / "run"
-    r = subprocess.run([sys.executable, "-m", "tools.cli", "run", "--daq", emu.url + "?silence=0.5", "--duration", "3",
+    r = subprocess.run([sys.executable, "-m", "maglev", "run", "--daq", emu.url + "?silence=0.5", "--duration", "3",
                         "--out", str(out), "--no-figures"], cwd=REPO, capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     t = json.loads((out / "timing.json").read_text())

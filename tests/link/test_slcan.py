@@ -1,4 +1,4 @@
-"""The emulator's slcan adapter (hil.slcan): python-can's own open sequence over a pty, the channel
+"""The emulator's slcan adapter (maglev.hil.slcan): python-can's own open sequence over a pty, the channel
 state, BEL for every invalid line, the peer-error count, and 1 MiB of random bytes."""
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from can.interfaces.slcan import slcanBus
 
-from hil.slcan import SlcanAdapter, slcan_line
+from maglev.hil.slcan import SlcanAdapter, slcan_line
 
 
 def opened():

@@ -1,4 +1,4 @@
-"""The framed serial codec (hil.wire): round trips, each kind of bad frame counted once, fuzz."""
+"""The framed serial codec (maglev.hil.wire): round trips, each kind of bad frame counted once, fuzz."""
 from __future__ import annotations
 
 import math
@@ -11,8 +11,8 @@ from cobs import cobs as cobs_pkg
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hil import wire
-from hil.wire import Command, Control, Sample, Status, TruthMsg
+from maglev.hil import wire
+from maglev.hil.wire import Command, Control, Sample, Status, TruthMsg
 
 u16 = st.integers(0, 0xFFFF)
 floats = st.floats(allow_nan=False)

@@ -101,18 +101,22 @@ def test_step_path_imports_only_math_and_itself(module):
         if isinstance(node_, ast.Import):
             names = [a.name for a in node_.names]
         elif isinstance(node_, ast.ImportFrom):
-            names = [node_.module]
+            # the firmware imports itself relatively, so that the bundle's lib/firmware_py/ needs no rename
+            if node_.level:
+                names = ["." + node_.module] if node_.module else ["." + a.name for a in node_.names]
+            else:
+                names = [node_.module]
         else:
             continue
         for n in names:
-            ok = n in ALLOWED_IMPORTS | ALLOWED_EXTRA.get(module, set()) or n.startswith("firmware_py.")
+            ok = n in ALLOWED_IMPORTS | ALLOWED_EXTRA.get(module, set()) or n.startswith(".")
             assert ok, f"{module}.py imports {n}"
-            if n.startswith("firmware_py."):
-                assert n.split(".")[1] in STEP_MODULES, f"{module}.py imports the host-side {n}"
+            if n.startswith("."):
+                assert n[1:] in STEP_MODULES, f"{module}.py imports the host-side {n}"
 
 
 def test_micropython_libm_differs_from_glibc_so_portable_is_needed(node):
-    """Why firmware_py.libm exists: MicroPython's native sin differs from CPython's on some arguments,
+    """Why maglev.firmware.libm exists: MicroPython's native sin differs from CPython's on some arguments,
     while the portable functions agree bit for bit on all of them."""
     import math
     xs = np.linspace(0.001, 40.0, 2000)
@@ -128,7 +132,7 @@ for i in range(len(xs) // 8):
 print(binascii.hexlify(out).decode())
 """ % data
     got = np.frombuffer(bytes.fromhex(run_mp(node, source_files(), code).strip()), dtype="<f8").reshape(-1, 2)
-    from firmware_py import libm
+    from maglev.firmware import libm
     native_cpython = np.array([math.sin(x) for x in xs])
     portable_cpython = np.array([libm.p_sin(x) for x in xs])
     assert np.sum(got[:, 0] != native_cpython) > 0          # the platforms' libms disagree somewhere
@@ -192,7 +196,7 @@ def test_executive_schedules_identically_under_micropython(node):
 
 
 def test_estimator_specs_under_micropython_like_cpython(node):
-    """firmware_py.differentiator's grammar on a target: the same objects, canonical specs, refusals
+    """maglev.firmware.differentiator's grammar on a target: the same objects, canonical specs, refusals
     and (portable libm) the same velocity bits as CPython with MAGLEV_LIBM=portable."""
     code = """
 import struct, binascii

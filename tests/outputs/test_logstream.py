@@ -1,4 +1,4 @@
-"""tools.logstream: the log leaves the control process while it runs and survives its death."""
+"""maglev.realtime.logstream: the log leaves the control process while it runs and survives its death."""
 from __future__ import annotations
 
 import csv
@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from firmware_py.period import COUNTER_SLOTS, LOG_COLUMNS, LOG_UNITS, NCOL, LogRing
-from tools.logstream import HEADER, LogStream
+from maglev.firmware.period import COUNTER_SLOTS, LOG_COLUMNS, LOG_UNITS, NCOL, LogRing
+from maglev.realtime.logstream import HEADER, LogStream
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -101,7 +101,7 @@ def test_rows_stream_in_the_experiment_format(tmp_path):
 
 CHILD = FILL + """
 import sys, time
-from tools.logstream import LogStream
+from maglev.realtime.logstream import LogStream
 s = LogStream(sys.argv[1], 2000)
 print(s.pid, flush=True)
 t0 = time.monotonic()
@@ -134,7 +134,7 @@ def test_kill_9_of_the_control_process_keeps_every_committed_row(tmp_path):
 
 FULL = FILL + """
 import json, sys
-from tools.logstream import LogStream
+from maglev.realtime.logstream import LogStream
 # 200 rows (16 kB: the ring is a memfd, a file under the limit too) hold more than 20 kB of text
 s = LogStream(sys.argv[1], 200)
 import time

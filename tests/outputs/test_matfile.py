@@ -1,4 +1,4 @@
-"""MAT output (tools.matfile, --format mat): loaded back with scipy.io.loadmat, every log column is the
+"""MAT output (maglev.outputs.matfile, --format mat): loaded back with scipy.io.loadmat, every log column is the
 CSV's column to the bit and the metrics struct is metrics.json under the documented mapping."""
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import scipy.io
 
-from tools import matfile
-from tools.cli import UsageError
-from tools.cli import main as cli
+from maglev.outputs import matfile
+from maglev.cli import UsageError
+from maglev.cli import main as cli
 
 LAWS = ("proposed", "nftsmc1", "nftsmc2")
 
@@ -22,7 +22,7 @@ def load(path):
 
 
 def same(mat, js, where="metrics"):
-    """mat (as loadmat(simplify_cells=True) gives it) is the MAT value tools.matfile makes of js."""
+    """mat (as loadmat(simplify_cells=True) gives it) is the MAT value maglev.outputs.matfile makes of js."""
     if js is None:
         assert isinstance(mat, np.ndarray) and mat.size == 0 and mat.dtype == float, where
     elif isinstance(js, bool):

@@ -1,4 +1,4 @@
-"""tools.outputs: folders refused before a run, files whole or absent, Ctrl-C deferred while writing."""
+"""maglev.outputs.files: folders refused before a run, files whole or absent, Ctrl-C deferred while writing."""
 from __future__ import annotations
 
 import os
@@ -7,9 +7,9 @@ import signal
 import numpy as np
 import pytest
 
-from firmware_py.period import LOG_COLUMNS, LOG_UNITS
-from tools.cli import UsageError
-from tools.outputs import (REFUSE, REMOVE, atomic_open, atomic_write_text, check_log_fits, deferred_interrupt,
+from maglev.firmware.period import LOG_COLUMNS, LOG_UNITS
+from maglev.cli import UsageError
+from maglev.outputs.files import (REFUSE, REMOVE, atomic_open, atomic_write_text, check_log_fits, deferred_interrupt,
                            prepare_out_dir, prepare_out_file, stale_files, write_log_csv)
 
 
@@ -124,12 +124,12 @@ def test_no_signal_no_interrupt():
 
 
 def test_a_log_that_would_not_fit_is_refused_with_its_size(monkeypatch):
-    monkeypatch.setattr("tools.outputs.mem_available", lambda: 4 << 30)
+    monkeypatch.setattr("maglev.outputs.files.mem_available", lambda: 4 << 30)
     check_log_fits(1_000_000, 10, "--duration 1000 s")               # 80 MB
     with pytest.raises(UsageError) as e:
         check_log_fits(10**9, 10, "--duration 1e6 s at --dt 0.001 s")
     text = one_line(e.value)
     assert "--duration 1e6 s" in text and "74.5 GiB" in text and "half of the 4 GiB" in text
-    monkeypatch.setattr("tools.outputs.mem_available", lambda: None)
+    monkeypatch.setattr("maglev.outputs.files.mem_available", lambda: None)
     with pytest.raises(UsageError, match="more than 8 GiB"):
         check_log_fits((8 << 30) // 8 + 1, 1, "x")

@@ -9,9 +9,9 @@ MP_HARNESS = Path(__file__).resolve().parents[1] / "micropython"
 @pytest.fixture(scope="session")
 def runtime():
     """(node, runtime folder) of the stand-in: the npm runtime tests/micropython installs (the same
-    package-lock.json: test_bundle.py holds the two equal), found by tools.pil as a user's would be.
+    package-lock.json: test_bundle.py holds the two equal), found by maglev.pil.core as a user's would be.
     A missing node or registry is a failure, not a skip."""
-    from tools import pil
+    from maglev.pil import core as pil
 
     os.environ["MAGLEV_MICROPYTHON_RUNTIME"] = str(MP_HARNESS)
     try:

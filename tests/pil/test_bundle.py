@@ -7,17 +7,17 @@ from pathlib import Path
 
 import pytest
 
-from firmware_py import control
-from firmware_py.params import TABLE2, axis_spec
-from tools.firmware_cmd import MARCH, MODULES, build_bundle, mpy_header
-from tools.rigfile import load_rig
+from maglev.firmware import control
+from maglev.firmware.params import TABLE2, axis_spec
+from maglev.pil.bundle import MARCH, MODULES, build_bundle, mpy_header
+from maglev.config.rigfile import load_rig
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.parametrize("target", sorted(MARCH))
 def test_each_targets_bundle_builds(target, tmp_path):
-    r = subprocess.run([sys.executable, "-m", "tools.cli", "firmware", "bundle", "--target", target, "--out",
+    r = subprocess.run([sys.executable, "-m", "maglev", "firmware", "bundle", "--target", target, "--out",
                         str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     info = json.loads((tmp_path / "bundle.json").read_text())
@@ -49,7 +49,7 @@ def test_the_frozen_config_is_the_experiments_numbers(tmp_path):
 
 
 def test_the_unix_bundle_loads_on_the_stand_in(runtime, tmp_path):
-    from tools import pil
+    from maglev.pil import core as pil
 
     build_bundle("unix", tmp_path, load_rig(None), None, 1e-3)
     node, rt = runtime
@@ -65,4 +65,4 @@ def test_the_unix_bundle_loads_on_the_stand_in(runtime, tmp_path):
 def test_the_stand_in_runtime_is_the_micropython_tests_runtime():
     """tests/pil reuses the npm install of tests/micropython: the same package files."""
     for name in ("package.json", "package-lock.json"):
-        assert (ROOT / "tools" / "standin" / name).read_bytes() == (ROOT / "tests" / "micropython" / name).read_bytes()
+        assert (ROOT / "tools" / "pil" / "standin" / name).read_bytes() == (ROOT / "tests" / "micropython" / name).read_bytes()

@@ -1,4 +1,4 @@
-"""firmware_py.framing, the target's codec, against hil.wire, the PC's: the same bytes out for the
+"""maglev.firmware.framing, the target's codec, against maglev.hil.wire, the PC's: the same bytes out for the
 same frame, the same frame (or the same refusal) back from the same bytes, both ways, on random
 frames; and the same under MicroPython as under CPython."""
 import json
@@ -6,8 +6,9 @@ import zlib
 
 from hypothesis import given, settings, strategies as st
 
-from firmware_py import framing, target
-from hil import wire
+from maglev.firmware import framing
+from maglev.firmware import target
+from maglev.hil import wire
 
 frames = st.tuples(st.integers(0, 255), st.integers(0, 0xFFFF), st.binary(max_size=framing.MAX_FRAME - 40))
 
@@ -31,7 +32,7 @@ def fw_feed(data):
 
 
 def wire_outcome(enc):
-    """hil.wire's verdict on one frame (no 0x00): (type, seq, body) or the framing reason it counts."""
+    """maglev.hil.wire's verdict on one frame (no 0x00): (type, seq, body) or the framing reason it counts."""
     dec = wire.FrameDecoder(accept=range(256))
     try:
         body = wire.cobs_decode(enc)
@@ -139,7 +140,7 @@ def test_the_codec_under_micropython_gives_hil_wires_bytes(runtime, tmp_path):
     import random
     import subprocess
     from pathlib import Path
-    from tools import pil
+    from maglev.pil import core as pil
 
     rnd = random.Random(5)
     vectors = [(rnd.randrange(256), rnd.randrange(65536), bytes(rnd.choice((0, 1, 7, 255)) if rnd.random() < 0.3

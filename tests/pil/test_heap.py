@@ -1,17 +1,17 @@
 """On-target cost under MicroPython: the live heap does not grow over 1000 periods of the whole target
 path (link bytes in, ControlPeriod, command and LOG out), measured with MicroPython's own
-gc.mem_alloc() on the stand-in (firmware_py.target.Bench says how)."""
+gc.mem_alloc() on the stand-in (maglev.firmware.target.Bench says how)."""
 import subprocess
 
 import pytest
 
-from firmware_py import control
+from maglev.firmware import control
 
 
 @pytest.fixture(scope="module")
 def bench_bundle(tmp_path_factory):
-    from tools.firmware_cmd import build_bundle
-    from tools.rigfile import load_rig
+    from maglev.pil.bundle import build_bundle
+    from maglev.config.rigfile import load_rig
 
     out = tmp_path_factory.mktemp("bench") / "bundle"
     build_bundle("unix", out, load_rig(None), None, 1e-3)
@@ -20,9 +20,9 @@ def bench_bundle(tmp_path_factory):
 
 @pytest.mark.parametrize("law", control.LAWS)
 def test_no_heap_growth_over_1000_periods_under_micropython(law, runtime, bench_bundle):
-    from tools import pil
-    from tools.experiment import run_controller
-    from tools.rigfile import load_rig
+    from maglev.pil import core as pil
+    from maglev.experiment.core import run_controller
+    from maglev.config.rigfile import load_rig
 
     rig = load_rig(None)
     warm, n = pil.BENCH_WARM, 1000

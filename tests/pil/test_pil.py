@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from firmware_py import control
+from maglev.firmware import control
 
 ROOT = Path(__file__).resolve().parents[2]
 DURATION = "1.5"
@@ -21,7 +21,7 @@ EXCLUDED = {"timing", "provenance"}
 
 
 def maglev(*args, env=None, timeout=300):
-    return subprocess.run([sys.executable, "-m", "tools.cli", *args], cwd=ROOT, capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "maglev", *args], cwd=ROOT, capture_output=True, text=True,
                           env=dict(os.environ, **(env or {})), timeout=timeout)
 
 
@@ -93,9 +93,9 @@ class Cable:
 def board(runtime, tmp_path):
     """A 'board' at a serial port: the stand-in running a bundle built by hand (as after mpremote) on
     one end of a cable; the port to give maglev pil is the other end."""
-    from tools import pil
-    from tools.firmware_cmd import build_bundle
-    from tools.rigfile import load_rig
+    from maglev.pil import core as pil
+    from maglev.pil.bundle import build_bundle
+    from maglev.config.rigfile import load_rig
 
     started = []
 

@@ -5,9 +5,9 @@ import struct
 
 import pytest
 
-from firmware_py import framing
-from hil import wire
-from tools.pil import Relay
+from maglev.firmware import framing
+from maglev.hil import wire
+from maglev.pil.core import Relay
 
 
 def frame(ftype, seq, payload):

@@ -15,13 +15,13 @@ import numpy as np
 import pytest
 from matplotlib import image
 
-from firmware_py.period import LOG_COLUMNS
-from hil.tap import UdpTap
-from tools import scope
+from maglev.firmware.period import LOG_COLUMNS
+from maglev.hil.tap import UdpTap
+from maglev.scope import core as scope
 from udp import closed_port, drain, listener
 
 REPO = Path(__file__).resolve().parents[2]
-MAGLEV = [sys.executable, "-m", "tools.cli"]
+MAGLEV = [sys.executable, "-m", "maglev"]
 GUARD_S = 60
 
 

@@ -13,10 +13,10 @@ from pathlib import Path
 
 import pytest
 
-from firmware_py.period import COMMITTED, DRAINED, LOG_COLUMNS, LOST, NCOL
-from hil.tap import UdpTap
-from tools import scope
-from tools.logstream import LogStream
+from maglev.firmware.period import COMMITTED, DRAINED, LOG_COLUMNS, LOST, NCOL
+from maglev.hil.tap import UdpTap
+from maglev.scope import core as scope
+from maglev.realtime.logstream import LogStream
 from udp import GUARD_S, closed_port, drain, listener
 
 REPO = Path(__file__).resolve().parents[2]
@@ -113,8 +113,8 @@ def test_the_publisher_maps_the_ring_read_only(tmp_path):
 
 CHILD = """
 import signal, sys
-from tools import scope
-from tools.logstream import LogStream
+from maglev.scope import core as scope
+from maglev.realtime.logstream import LogStream
 stream = LogStream(sys.argv[1], 100)
 tap = scope.Tap(stream, 1e-3, scope.Target("127.0.0.1", int(sys.argv[2])))
 print(tap.proc.pid, flush=True)
@@ -169,6 +169,6 @@ def test_bad_tap_urls_say_what_is_wrong(text, says):
 
 
 def test_publisher_entry_refuses_other_arguments():
-    r = subprocess.run([sys.executable, "-m", "tools.scope"], cwd=REPO, capture_output=True, text=True,
+    r = subprocess.run([sys.executable, "-m", "maglev.scope.core"], cwd=REPO, capture_output=True, text=True,
                        timeout=GUARD_S)
     assert r.returncode == 1 and "maglev scope" in r.stderr

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from matplotlib import colors, image
 
-from tools import scope
+from maglev.scope import core as scope
 
 RATE = 200.0
 CHUNK = 50      # datagrams per frame: 4 frames per second of stream (drawing dominates the tests' time)

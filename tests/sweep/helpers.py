@@ -36,7 +36,7 @@ def write_spec(folder, text=SMALL, name="small.toml"):
 
 def maglev(*argv, check=True, **kw):
     env = {k: v for k, v in os.environ.items() if k != "MAGLEV_TRACEBACK"}
-    r = subprocess.run([sys.executable, "-m", "tools.cli", *map(str, argv)], cwd=REPO, capture_output=True,
+    r = subprocess.run([sys.executable, "-m", "maglev", *map(str, argv)], cwd=REPO, capture_output=True,
                        text=True, stdin=subprocess.DEVNULL, env=env, timeout=HANG_GUARD_S, **kw)
     if check:
         assert r.returncode == 0, r.stderr

@@ -15,7 +15,7 @@ def test_without_dask_the_command_says_how_to_install_it(tmp_path):
     (fake / "__init__.py").write_text("raise ImportError(\"No module named 'dask'\")\n")
     env = {**os.environ, "PYTHONPATH": str(tmp_path / "site")}
     env.pop("MAGLEV_TRACEBACK", None)
-    r = subprocess.run([sys.executable, "-m", "tools.cli", "sweep", "smoke", "--out", str(tmp_path / "out")],
+    r = subprocess.run([sys.executable, "-m", "maglev", "sweep", "smoke", "--out", str(tmp_path / "out")],
                        cwd=REPO, capture_output=True, text=True, env=env, timeout=HANG_GUARD_S)
     assert r.returncode == 2
     assert r.stderr.splitlines() == ["maglev sweep: needs Dask distributed, which is not installed: "
@@ -62,7 +62,7 @@ def _check_runs_mat(out):
     import numpy as np
     from scipy.io import loadmat
 
-    from tools.matfile import identifier
+    from maglev.outputs.matfile import identifier
 
     with open(out / "runs.csv", newline="") as f:
         header, *rows = list(csv.reader(f))

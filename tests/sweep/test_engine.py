@@ -35,7 +35,7 @@ def test_an_existing_cluster_gives_the_same_runs_csv(reference, cluster, tmp_pat
 def test_a_worker_killed_mid_sweep_loses_no_row(reference, cluster, tmp_path):
     spec, ref, _ = reference
     journal = tmp_path / "journal.jsonl"
-    p = subprocess.Popen([sys.executable, "-m", "tools.cli", "sweep", str(spec), "--out", str(tmp_path),
+    p = subprocess.Popen([sys.executable, "-m", "maglev", "sweep", str(spec), "--out", str(tmp_path),
                           "--scheduler", cluster.address, "--no-progress", "--no-figures"], cwd=REPO,
                          stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -55,7 +55,7 @@ def test_a_worker_killed_mid_sweep_loses_no_row(reference, cluster, tmp_path):
 def test_resume_after_ctrl_c_runs_only_the_missing_points(reference, tmp_path):
     spec, ref, _ = reference
     journal = tmp_path / "journal.jsonl"
-    p = subprocess.Popen([sys.executable, "-m", "tools.cli", "sweep", str(spec), "--out", str(tmp_path),
+    p = subprocess.Popen([sys.executable, "-m", "maglev", "sweep", str(spec), "--out", str(tmp_path),
                           "--workers", "2", "--no-progress", "--no-figures"], cwd=REPO, stdin=subprocess.DEVNULL,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -110,9 +110,9 @@ def test_resume_of_a_finished_sweep_runs_nothing(reference, tmp_path):
 
 def test_a_cluster_whose_workers_lack_the_project_is_refused_in_one_line(reference, tmp_path):
     import os
-    site = tmp_path / "site" / "tools"
+    site = tmp_path / "site" / "maglev"
     site.mkdir(parents=True)
-    (site / "__init__.py").write_text("raise ImportError(\"No module named 'tools'\")\n")
+    (site / "__init__.py").write_text("raise ImportError(\"No module named \'maglev\'\")\n")
     cluster = Cluster(tmp_path, workers=1, worker_env={**os.environ, "PYTHONPATH": str(tmp_path / "site")})
     try:
         r = maglev("sweep", reference[0], "--out", tmp_path / "out", "--scheduler", cluster.address,
@@ -121,6 +121,6 @@ def test_a_cluster_whose_workers_lack_the_project_is_refused_in_one_line(referen
         cluster.close()
     assert r.returncode == 1, r.stderr
     assert r.stderr.splitlines()[-1] == (f"maglev sweep: the workers of the cluster at {cluster.address} cannot "
-                                         "import this project (No module named 'tools'): install it on each with "
+                                         "import this project (No module named 'maglev'): install it on each with "
                                          "pip install 'maglev-ftdo[sweep]'")
     assert not (tmp_path / "out" / "journal.jsonl").read_text().splitlines()[1:]   # no run was recorded

@@ -7,11 +7,12 @@ import json
 import pytest
 
 from helpers import maglev, write_spec
-from tools.experiment import run_experiment
-from tools.gains import load_gains
-from tools.rigfile import load_rig
-from tools.sweep import make_row, metric_names, run_point
-from tools.sweepspec import load_sweep
+from maglev.experiment.core import run_experiment
+from maglev.config.gains import load_gains
+from maglev.config.rigfile import load_rig
+from maglev.experiment.metrics import metric_names, metrics_of
+from maglev.sweep.engine import make_row, run_point
+from maglev.sweep.spec import load_sweep
 
 SPEC = """
 [sweep]
@@ -48,8 +49,7 @@ def _metrics(row, law):
 
 
 def _flat(law, m):
-    from tools.sweep import METRICS, PROPOSED_METRICS
-    return {name: get(m) for name, get in METRICS + (PROPOSED_METRICS if law == "proposed" else ())}
+    return {x.name: x.get(m) for x in metrics_of(law)}
 
 
 def test_a_row_equals_run_experiment_on_the_exported_files(sweep, tmp_path):

@@ -4,8 +4,8 @@ from __future__ import annotations
 import pytest
 
 from helpers import write_spec
-from tools.cli import UsageError
-from tools.sweepspec import bundled_sweeps, load_sweep
+from maglev.cli import UsageError
+from maglev.sweep.spec import bundled_sweeps, load_sweep
 
 BASE = "[sweep]\nduration = 1.0\n"
 

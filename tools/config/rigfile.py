@@ -1,0 +1,48 @@
+"""Rig files for the command line: ``--rig FILE`` or the name of a rig bundled in tools/rigs/.
+
+The format and the parameter classes live in maglev.drivers.rig (so that ``sim://maglev?rig=PATH`` can read
+a rig file without importing tools); this module adds the lookup the command line offers.
+"""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from maglev.drivers.rig import Calibration, Rig, RigFileError, RigMap, SafetyLimits, read_rig
+
+__all__ = ["RIGS_DIR", "Rig", "RigMap", "Calibration", "SafetyLimits", "RigFileError", "bundled_rigs",
+           "load_rig"]
+
+#: example rig files shipped with the project
+RIGS_DIR = Path(__file__).resolve().parent / "rigs"
+
+
+def bundled_rigs() -> list[str]:
+    return sorted(p.stem for p in RIGS_DIR.glob("*.toml"))
+
+
+def load_rig(path: str | Path | None = None) -> Rig:
+    """The rig a file describes; None gives the built-in defaults (maglev.drivers.rig, maglev.hil.maglev).
+
+    A name without a directory or suffix that is not an existing file names a bundled rig
+    (``feedback-33-942`` -> tools/rigs/feedback-33-942.toml).
+    """
+    if path is None:
+        return Rig()
+    p = Path(path)
+    if not p.exists() and p.parent == Path(".") and not p.suffix:
+        bundled = RIGS_DIR / f"{p.name}.toml"
+        if bundled.exists():
+            p = bundled
+        else:
+            raise RigFileError(f"rig {str(path)!r}: no such file and no such bundled rig; bundled rigs: "
+                               + ", ".join(bundled_rigs()))
+    try:
+        return read_rig(p)
+    except RigFileError as exc:
+        # The section already names the table ([daq]); the parameter class behind it means nothing
+        # to whoever edits the file.
+        raise RigFileError(_SECTION_CLASS.sub("", str(exc))) from None
+
+
+_SECTION_CLASS = re.compile(r"\b(?:PlantParams|SensorParams|RigMap|Calibration|SafetyLimits)(?:\.|: )")
