@@ -11,7 +11,7 @@ import pytest
 import scipy.io
 
 from maglev.outputs import matfile
-from maglev.cli import UsageError
+from maglev.errors import UsageError
 from maglev.cli import main as cli
 
 LAWS = ("proposed", "nftsmc1", "nftsmc2")

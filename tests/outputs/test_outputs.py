@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from maglev.firmware.period import LOG_COLUMNS, LOG_UNITS
-from maglev.cli import UsageError
+from maglev.errors import UsageError
 from maglev.outputs.files import (REFUSE, REMOVE, atomic_open, atomic_write_text, check_log_fits, deferred_interrupt,
                            prepare_out_dir, prepare_out_file, stale_files, write_log_csv)
 

@@ -11,7 +11,7 @@ from maglev.experiment.core import run_experiment
 from maglev.config.gains import load_gains
 from maglev.config.rigfile import load_rig
 from maglev.experiment.metrics import metric_names, metrics_of
-from maglev.sweep.engine import make_row, run_point
+from maglev.sweep.point import make_row, run_point
 from maglev.sweep.spec import load_sweep
 
 SPEC = """

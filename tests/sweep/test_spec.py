@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 
 from helpers import write_spec
-from maglev.cli import UsageError
+from maglev.errors import UsageError
 from maglev.sweep.spec import bundled_sweeps, load_sweep
 
 BASE = "[sweep]\nduration = 1.0\n"

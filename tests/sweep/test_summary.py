@@ -7,7 +7,7 @@ import math
 import pytest
 
 from helpers import write_spec
-from maglev.sweep.engine import make_row
+from maglev.sweep.point import make_row
 from maglev.sweep.spec import load_sweep
 from maglev.sweep.stats import format_summary, summarize
 

@@ -27,6 +27,7 @@ from pathlib import Path
 
 from maglev.firmware.control import LAWS
 from maglev.errors import UsageError, require
+from maglev.options import OptionError
 
 FIGURE_FORMATS = ("png", "svg", "pdf")
 MAT = "mat"
@@ -127,21 +128,18 @@ def format_option(mat=True):
     """The argparse type of --format: a tuple of the formats named, in the order of FIGURE_FORMATS
     then mat. ``mat``: whether this command writes a MAT file. Asking for one without scipy is refused
     here, at once, with the extra that installs it."""
-    import argparse
-
     valid = FIGURE_FORMATS + ((MAT,) if mat else ())
 
     def parse(text):
         names = [n.strip().lower() for n in text.split(",")]
         bad = [n for n in names if n not in valid]
         if bad or not text.strip():
-            raise argparse.ArgumentTypeError(f"{text!r}: give one or more of {', '.join(valid)}, comma-separated "
-                                             "(e.g. svg,mat)")
+            raise OptionError(f"{text!r}: give one or more of {', '.join(valid)}, comma-separated (e.g. svg,mat)")
         if MAT in names:
             try:
                 require("scipy", "mat")
             except UsageError as exc:
-                raise argparse.ArgumentTypeError(str(exc)) from None
+                raise OptionError(str(exc)) from None
         return tuple(f for f in valid if f in names)
     return parse
 

@@ -1,8 +1,8 @@
-"""``maglev plot DIR [--format FMT[,FMT]]``: redraw the figures of a finished run from its files,
-without running again, in any of the figure formats (png, svg, pdf), and with ``mat`` write the MAT
-file of a run that has CSV logs (maglev.outputs.matfile).
+"""The figures of a finished run redrawn from its files (``maglev plot``), without running again, in
+any of the figure formats (png, svg, pdf), and with ``mat`` the MAT file of a run that has CSV logs
+(maglev.outputs.matfile).
 
-DIR is the --out folder of
+The folder is the --out folder of
 
 * ``maglev experiment`` or ``maglev run``: metrics.json and one ``<law>.csv`` per controller, Figs
   12-16 (and experiment.mat or run.mat);
@@ -23,17 +23,11 @@ import numpy as np
 from maglev.firmware.period import LOG_COLUMNS
 from maglev.outputs import figures
 from maglev.errors import UsageError
-from maglev.outputs.files import FIGURE_FORMATS, MAT, format_option
+from maglev.outputs.files import MAT
 
 # maglev.experiment.arm's log columns, in CSV order: name and width.
 ROBOT_FIELDS = (("t", 1), ("q", 3), ("qd", 3), ("qr", 3), ("qrd", 3), ("p", 3), ("p_ref", 3), ("e", 3),
                 ("tau", 3), ("delta_true", 3), ("delta_hat", 3), ("delta_star", 3), ("s", 3))
-
-
-def add_arguments(p):
-    p.add_argument("dir", metavar="DIR", help="the output folder of a finished run")
-    p.add_argument("--format", type=format_option(), default=FIGURE_FORMATS[:1], metavar="FMT[,FMT]",
-                   help="png, svg, pdf (figures) and mat (the run's MAT file), comma-separated (default png)")
 
 
 def read_csv(path: Path, ncol: int) -> np.ndarray:
@@ -116,9 +110,3 @@ def write_mat(folder: Path, logs: dict, metrics: dict, robot: bool) -> str:
         path = folder / ("run.mat" if metrics.get("realtime") else "experiment.mat")
         write_log_mat(path, logs, metrics)
     return str(path)
-
-
-def main(args):
-    files = redraw(args.dir, args.format)
-    print(f"wrote {len(files)} files in {args.dir}: {', '.join(Path(f).name for f in files)}")
-    return 0

@@ -19,22 +19,20 @@ import json
 import time
 from pathlib import Path
 
-from maglev.drivers.rig import rig_from_dict
-from maglev.firmware.params import GAIN_CLASSES
 from maglev.outputs.files import REMOVE, atomic_write_text, prepare_out_dir
+from maglev.sweep.engine import Engine, execute
+from maglev.sweep.point import experiment_inputs, run, run_point
+from maglev.sweep.stats import finish
 
 
 def direct(point):
     """Wall seconds of run_experiment on one point, in this process."""
-    from maglev.experiment.core import RunAborted, run_experiment
+    from maglev.experiment.core import RunAborted
 
     t0 = time.perf_counter()
-    rig = rig_from_dict(point["rig"])
-    gains = {law: GAIN_CLASSES[law](**g) for law, g in point["gains"].items()}
+    rig, gains = experiment_inputs(point)
     try:
-        run_experiment(case=point["case"], controllers=tuple(point["controllers"]), duration=point["duration"],
-                       dt=point["dt"], seed=point["seed"], rig=rig, gains=gains, estimators=point["estimators"],
-                       figures=False)
+        run(point, point["controllers"], rig, gains)
     except RunAborted:
         pass   # a failed run costs what it cost, as in the sweep
     return time.perf_counter() - t0
@@ -42,8 +40,6 @@ def direct(point):
 
 def overhead(points):
     """(direct seconds, worker seconds) over the points, interleaved on a 1-worker LocalCluster."""
-    from maglev.sweep.engine import Engine, run_point
-
     engine = Engine(workers=1)
     try:
         d = w = 0.0
@@ -57,15 +53,9 @@ def overhead(points):
     return d, w
 
 
-def bench(sweep, out, workers=None, scheduler=None, progress=True):
-    from maglev.errors import UsageError
-    from maglev.sweep.engine import execute, finish
-
-    if scheduler is not None:
-        raise UsageError("--bench measures local clusters of 1 and --workers workers; it takes no --scheduler")
-    many = workers or 2
-    if many < 2:
-        raise UsageError("--bench compares 1 worker with --workers N: N must be >= 2")
+def bench(sweep, out, workers=2, progress=True):
+    """Measure the engine on the points of ``sweep`` into the folder ``out`` (emptied first): 1 worker
+    against ``workers`` (>= 2); returns bench.json's dict (its ``runs_csv_identical`` is the verdict)."""
     out = prepare_out_dir(out, replace=REMOVE, who="maglev sweep")
     n = len(sweep.points)
     print(f"maglev sweep --bench: {n} runs of {', '.join(sweep.controllers)} from {sweep.path}", flush=True)
@@ -75,7 +65,7 @@ def bench(sweep, out, workers=None, scheduler=None, progress=True):
     print(f"  run_experiment directly: {n / d:.2f} runs/s; the same points each submitted to 1 worker in "
           f"turn: {n / w:.2f} runs/s", flush=True)
     csvs = {}
-    for k in (1, many):
+    for k in (1, workers):
         folder = prepare_out_dir(out / f"bench-w{k}", replace=REMOVE, who="maglev sweep")
         rows, timing = execute(sweep, folder, workers=k, progress=progress)
         finish(sweep, folder, rows, timing, fmt=())
@@ -84,10 +74,10 @@ def bench(sweep, out, workers=None, scheduler=None, progress=True):
                         "runs_per_s": timing["runs_per_s"]}
         print(f"  sweep, {k} worker{'s' * (k > 1)}: {timing['runs_per_s']:.2f} runs/s "
               f"(cluster start {timing['cluster_start_s']:.2f} s, not counted)", flush=True)
-    res[f"speedup_w{many}_vs_w1"] = res["w1"]["wall_s"] / res[f"w{many}"]["wall_s"]
-    res["runs_csv_identical"] = csvs[1] == csvs[many]
+    res[f"speedup_w{workers}_vs_w1"] = res["w1"]["wall_s"] / res[f"w{workers}"]["wall_s"]
+    res["runs_csv_identical"] = csvs[1] == csvs[workers]
     atomic_write_text(Path(out) / "bench.json", json.dumps(res, indent=2) + "\n")
     print(f"per-run overhead of the engine (1 worker vs direct): {res['overhead_vs_direct']:+.1%} (goal <= 10 %); "
-          f"{many} workers vs 1: {res[f'speedup_w{many}_vs_w1']:.2f}x (goal >= 1.7x); runs.csv identical: "
+          f"{workers} workers vs 1: {res[f'speedup_w{workers}_vs_w1']:.2f}x (goal >= 1.7x); runs.csv identical: "
           f"{res['runs_csv_identical']}; wrote {Path(out) / 'bench.json'}")
-    return 0 if res["runs_csv_identical"] else 1
+    return res

@@ -1,22 +1,13 @@
-"""``maglev sweep``: Monte Carlo robustness and gain sweeps on Dask distributed.
+"""The sweep engine: a sweep's points as Dask tasks, their rows in a journal, a resume from it.
 
-    maglev sweep SPEC --out DIR [--workers N | --scheduler ADDRESS] [--resume] [--dashboard]
-    maglev sweep SPEC --out DIR --export INDEX     # the rig and gains files of one point
-    maglev sweep SPEC --out DIR --bench            # throughput 1 vs 2 workers, overhead vs direct
-
-SPEC is a sweep file (maglev.sweep.spec, docs/sweeps.md) or the name of one in tools/sweeps/. Each point
-runs maglev.experiment.core.run_experiment, the code of ``maglev experiment``, once per controller (a
-controller that fails does not stop the others), so a row equals that experiment run with the same
-inputs bit for bit; ``--export`` writes the files that make ``maglev experiment`` run it.
-
-Engine: without --scheduler a LocalCluster of --workers processes, one thread each, on 127.0.0.1 and
-without a dashboard unless --dashboard; with it, the cluster at that address (its workers need this
-project installed). Points go to Dask as tasks; a worker that dies has its tasks run again elsewhere
-(Dask reschedules them). Every finished point is appended to DIR/journal.jsonl, flushed and fsync'd
-before the next is taken, so a Ctrl-C or a kill loses at most the points in flight; --resume reads
-the journal and submits only the points it lacks. runs.csv, summary.json and the figures are written
-from the journal at the end, sorted by point index: the same bytes whatever the worker count, the
-order or the engine. timing.json holds what does differ (wall time, workers, resumed points).
+Without a scheduler, a LocalCluster of ``workers`` processes, one thread each, on 127.0.0.1 and
+without a dashboard unless asked; with one, the cluster at that address (its workers need this
+project installed). A worker that dies has its tasks run again elsewhere (Dask reschedules them).
+Every finished point is appended to OUT/journal.jsonl, flushed and fsync'd before the next is taken,
+so a Ctrl-C or a kill loses at most the points in flight; a resumed sweep reads the journal and
+submits only the points it lacks. maglev.sweep.stats writes runs.csv, summary.json and the figures
+from the journal's rows, sorted by point index: the same bytes whatever the worker count, the order
+or the engine. timing.json holds what does differ (wall time, workers, resumed points).
 """
 from __future__ import annotations
 
@@ -29,87 +20,11 @@ import time
 from pathlib import Path
 
 from maglev.errors import UsageError, message_of
-from maglev.experiment.metrics import metrics_of
-from maglev.options import positive_int
-from maglev.outputs.files import REMOVE, atomic_write_text, chosen_formats, format_option, prepare_out_dir
-from maglev.sweep.spec import experiment_command, inputs_of, load_sweep, point_files
+from maglev.sweep.point import ENGINE_ERROR, make_row, run_point
 
 JOURNAL = "journal.jsonl"
-OUTPUT_KINDS = ("runs", "summary", "figures", "timing")
 INSTALL_HINT = "pip install 'maglev-ftdo[sweep]'"
 CONNECT_TIMEOUT_S = 20
-# What a point's row says when the engine, not the run, lost it (a worker died too often, a bug):
-# --resume runs such points again, unlike a run that failed on the rig.
-ENGINE_ERROR = "error"
-
-
-def add_arguments(p):
-    p.add_argument("spec", metavar="SPEC", help="sweep TOML file, or a bundled sweep name (tools/sweeps/)")
-    p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--workers", type=positive_int,
-                   help="local worker processes (default: the usable cores); not with --scheduler")
-    p.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. tcp://host:8786")
-    p.add_argument("--dashboard", action="store_true", help="serve the local cluster's dashboard (:8787)")
-    mode = p.add_mutually_exclusive_group()
-    mode.add_argument("--resume", action="store_true", help="keep the runs already recorded in --out; run the rest")
-    mode.add_argument("--export", type=int, metavar="INDEX",
-                      help="write point INDEX's rig and gains files in --out and print its maglev experiment command")
-    mode.add_argument("--bench", action="store_true",
-                      help="measure runs/s with 1 and 2 workers and the overhead against run_experiment")
-    p.add_argument("--format", type=format_option(), metavar="FMT[,FMT]",
-                   help="png, svg, pdf (figures) and mat (runs.mat), comma-separated (default png)")
-    p.add_argument("--no-figures", action="store_true", help="skip the figures")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-
-
-# ------------------------------------------------------------------------------ one point (on a worker)
-
-def run_point(point):
-    """Run every controller of a point; returns {law: {"status", "cause", "metrics"}} and "_meta"."""
-    from maglev.drivers.rig import rig_from_dict
-    from maglev.firmware.params import GAIN_CLASSES
-    from maglev.experiment.core import RunAborted, run_experiment
-
-    t0 = time.perf_counter()
-    rig = rig_from_dict(point["rig"], where=f"point {point['index']}")
-    gains = {law: GAIN_CLASSES[law](**g) for law, g in point["gains"].items()}
-    out = {}
-    for law in point["controllers"]:
-        try:
-            m = run_experiment(case=point["case"], controllers=(law,), duration=point["duration"], dt=point["dt"],
-                               seed=point["seed"], rig=rig, gains=gains, estimators=point["estimators"],
-                               figures=False)
-            out[law] = {"status": "ok", "cause": None, "metrics": m["controllers"][law]}
-        except RunAborted as exc:
-            out[law] = {"status": "failed", "cause": f"stopped at t = {exc.t:.3f} s: {message_of(exc.cause)}",
-                        "metrics": None}
-        except Exception as exc:   # a failed run is a row with its cause, never a crashed sweep
-            out[law] = {"status": "failed", "cause": message_of(exc), "metrics": None}
-    out["_meta"] = {"pid": os.getpid(), "host": os.uname().nodename, "wall_s": time.perf_counter() - t0}
-    return out
-
-
-def make_row(point, result, gain_columns):
-    """The runs.csv row of a point: its inputs, then per controller its estimator, status, cause and
-    metrics; ``status`` is ok, failed (a controller's run failed: see ``cause``) or error (the engine
-    lost the point)."""
-    row = inputs_of(point, gain_columns)
-    causes = []
-    for law in point["controllers"]:
-        r = result.get(law) if isinstance(result, dict) else None
-        if r is None:
-            r = {"status": ENGINE_ERROR, "cause": str(result), "metrics": None}
-        row[f"{law}.estimator"] = point["estimators"][law]
-        row[f"{law}.status"] = r["status"]
-        row[f"{law}.cause"] = r["cause"]
-        for m in metrics_of(law):
-            row[f"{law}.{m.name}"] = m.get(r["metrics"]) if r["metrics"] else None
-        if r["status"] != "ok":
-            causes.append(f"{law}: {r['cause']}")
-    statuses = {row[f"{law}.status"] for law in point["controllers"]}
-    row["status"] = ENGINE_ERROR if ENGINE_ERROR in statuses else "failed" if causes else "ok"
-    row["cause"] = "; ".join(causes) or None
-    return row
 
 
 # ------------------------------------------------------------------------------ the journal
@@ -196,7 +111,8 @@ def _warm_up():
     import maglev.experiment.core  # noqa: F401
 
 
-def _dask():
+def require_dask():
+    """dask.distributed, or a UsageError naming the extra that installs it."""
     try:
         import dask  # noqa: F401
         from dask import distributed
@@ -218,7 +134,7 @@ class Engine:
     def __init__(self, workers=None, scheduler=None, dashboard=False):
         import logging
 
-        distributed = _dask()
+        distributed = require_dask()
         t0 = time.perf_counter()
         self.cluster = None
         if scheduler:
@@ -292,7 +208,10 @@ def _progress(total, initial, disabled):
 
 
 def execute(sweep, out, *, workers=None, scheduler=None, dashboard=False, resume=False, progress=True):
-    """Run the sweep's missing points into out/journal.jsonl; returns (journal rows, timing dict)."""
+    """Run the points of ``sweep`` (maglev.sweep.spec.load_sweep) that out/journal.jsonl lacks, with
+    ``resume``, or all of them into a new journal; ``out`` is a folder that exists. Returns (rows, timing):
+    the journal's rows ({point index: runs.csv row}) and timing.json's dict. maglev.sweep.stats.finish
+    writes the outputs from them."""
     session = secrets.token_hex(4)
     journal = Journal(Path(out) / JOURNAL, sweep.digest, len(sweep.points), resume)
     try:
@@ -325,103 +244,8 @@ def execute(sweep, out, *, workers=None, scheduler=None, dashboard=False, resume
         journal.close()
 
 
-# ------------------------------------------------------------------------------ the command
-
-def _check_engine_args(args):
-    if args.scheduler is not None and args.workers is not None:
-        raise UsageError("--workers sizes the local cluster; with --scheduler the cluster's own workers run "
-                         "the sweep: give one of them")
-    if args.scheduler is not None and args.dashboard:
-        raise UsageError("--dashboard serves the local cluster's dashboard; a --scheduler serves its own")
-    if args.scheduler is not None:
-        addr = args.scheduler
-        host, sep, port = addr.split("://", 1)[-1].rpartition(":")
-        if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536 or \
-                ("://" in addr and not addr.startswith(("tcp://", "tls://", "inproc://"))):
-            raise UsageError(f"--scheduler {addr!r}: expected tcp://HOST:PORT (e.g. tcp://127.0.0.1:8786)")
-
-
-def export_point(sweep, index, out):
-    if not 0 <= index < len(sweep.points):
-        raise UsageError(f"--export {index}: the sweep has points 0..{len(sweep.points) - 1}")
-    point = sweep.points[index]
-    folder = prepare_out_dir(Path(out) / f"point-{index}", who="maglev sweep")
-    rig_text, gains_text = point_files(point)
-    atomic_write_text(folder / "rig.toml", rig_text)
-    atomic_write_text(folder / "gains.toml", gains_text)
-    print(f"maglev sweep: point {index}: wrote {folder / 'rig.toml'} and {folder / 'gains.toml'}; its run:")
-    for line in experiment_command(point, folder / "rig.toml", folder / "gains.toml", folder):
-        print(line)
-    return 0
-
-
-def finish(sweep, out, rows, timing, *, fmt=("png",), mat=False, who="maglev sweep"):
-    """Write runs.csv, summary.json, the figures in each of ``fmt``, runs.mat (``mat``) and timing.json
-    from the journal's rows."""
-    from maglev.outputs.files import deferred_interrupt
-    from maglev.sweep.stats import format_summary, summarize, write_runs_csv
-
-    ordered = [rows[p["index"]] for p in sweep.points if p["index"] in rows]
-    summary = summarize(sweep, ordered)
-    with deferred_interrupt(who=who):
-        write_runs_csv(Path(out) / "runs.csv", ordered, sweep)
-        atomic_write_text(Path(out) / "summary.json", json.dumps(summary, indent=2) + "\n")
-        if fmt:
-            from maglev.sweep.stats import plot_sweep
-            plot_sweep(out, sweep, ordered, fmt)
-        if mat:
-            from maglev.outputs.matfile import write_mat
-            from maglev.sweep.stats import columns
-            write_mat(Path(out) / "runs.mat", {"runs": {c: [r.get(c) for r in ordered] for c in columns(sweep)}},
-                      summary)
-        atomic_write_text(Path(out) / "timing.json", json.dumps(timing, indent=2) + "\n")
-    return summary, format_summary(summary)
-
-
-def main(args):
-    sweep = load_sweep(args.spec)
-    _check_engine_args(args)
-    figure_formats, mat = chosen_formats(args.format, args.no_figures)
-    if args.export is not None:
-        return export_point(sweep, args.export, args.out)
-    _dask()
-    if args.bench:
-        from maglev.sweep.bench import bench
-        return bench(sweep, args.out, workers=args.workers, scheduler=args.scheduler, progress=not args.no_progress)
-    if args.resume:
-        check_resumable(Path(args.out) / JOURNAL, sweep.digest)
-    kinds = OUTPUT_KINDS if args.resume else OUTPUT_KINDS + ("journal",)
-    prepare_out_dir(args.out, kinds=kinds, replace=REMOVE, who="maglev sweep")
-    workers = args.workers or (None if args.scheduler else usable_cores())
-    where = args.scheduler or f"a local cluster of {workers} worker{'s' * (workers != 1)}"
-    print(f"maglev sweep: {len(sweep.points)} runs of {', '.join(sweep.controllers)} from {sweep.path} on {where}",
-          flush=True)
-    try:
-        rows, timing = execute(sweep, args.out, workers=workers, scheduler=args.scheduler, dashboard=args.dashboard,
-                               resume=args.resume, progress=not args.no_progress)
-    except KeyboardInterrupt:
-        n = _recorded(Path(args.out) / JOURNAL)
-        print(f"maglev sweep: {n} of {len(sweep.points)} runs recorded in {Path(args.out) / JOURNAL}; "
-              "the same command with --resume runs the rest", file=sys.stderr, flush=True)
-        raise
-    if timing["resumed"]:
-        print(f"maglev sweep: {timing['resumed']} runs were already recorded; ran {timing['ran']}", flush=True)
-    summary, table = finish(sweep, args.out, rows, timing, fmt=figure_formats, mat=mat)
-    print(table)
-    lost = [r["index"] for r in rows.values() if r["status"] == ENGINE_ERROR]
-    failed = sum(r["status"] == "failed" for r in rows.values())
-    rate = f", {timing['runs_per_s']:.2f} runs/s" if timing["runs_per_s"] else ""
-    extra = (", figures" if figure_formats else "") + (", runs.mat" if mat else "")
-    print(f"wrote {Path(args.out) / 'runs.csv'}, summary.json{extra} "
-          f"in {timing['wall_s']:.1f} s{rate}; {failed} of {len(rows)} runs failed (runs.csv: status, cause)")
-    if lost:
-        print(f"maglev sweep: the engine lost {len(lost)} runs (first: point {lost[0]}); --resume runs them "
-              "again", file=sys.stderr)
-        return 1
-    return 0
-
-
-def _recorded(path):
+def recorded(path):
+    """How many points the journal at ``path`` holds (0 if it cannot be read)."""
     try:
         with open(path) as f:
             return max(0, sum(1 for _ in f) - 1)

@@ -24,9 +24,9 @@ file, the key and, for a draw, the point.
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import hashlib
+import importlib.resources
 import itertools
 import json
 import math
@@ -43,13 +43,14 @@ from maglev.firmware import control
 from maglev.firmware.differentiator import make_estimator
 from maglev.firmware.params import GAIN_CLASSES, GainError
 from maglev.errors import UsageError
-from maglev.options import dt_s, duration_s
+from maglev.options import OptionError, dt_s, duration_s
+from maglev.outputs.files import atomic_write_text, prepare_out_dir
 from maglev.experiment.estimators import DEFAULT_ESTIMATORS, parse_estimator_option
 from maglev.config.gains import load_gains
 from maglev.config.rigfile import load_rig
 
-#: example sweep files shipped with the project
-SWEEPS_DIR = Path(__file__).resolve().parent / "specs"
+#: example sweep files shipped with the project: package data, found through the import system
+SWEEPS_DIR = Path(str(importlib.resources.files(__package__) / "specs"))
 DEFAULT_ESTIMATOR = "default"
 # The perturbable plant and sensor parameters: name -> (section, field) of the rig.
 PERTURB = {"mass": ("plant", "mass"), "gamma": ("plant", "gamma"), "sensor_gain": ("sensor", "gain_v_per_m"),
@@ -67,7 +68,7 @@ def bundled_sweeps() -> list[str]:
 
 
 def resolve_spec_path(path) -> Path:
-    """A sweep file, or the name of one bundled in tools/sweeps/ (``smoke`` -> tools/sweeps/smoke.toml)."""
+    """A sweep file, or the name of one bundled in SWEEPS_DIR (``smoke`` -> SWEEPS_DIR/smoke.toml)."""
     p = Path(path)
     if not p.exists() and p.parent == Path(".") and not p.suffix:
         bundled = SWEEPS_DIR / f"{p.name}.toml"
@@ -140,7 +141,7 @@ def _typed(where, key, kind, what):
             raise where(f"{key} = {x!r}: must be a number of seconds")
         try:
             return kind(repr(x))
-        except argparse.ArgumentTypeError as exc:
+        except OptionError as exc:
             raise where(f"{key} = {x!r}: {what} {exc}") from None
     return check
 
@@ -452,3 +453,17 @@ def experiment_command(point, rig_path, gains_path, out):
     return [f"maglev experiment --case {point['case']} --controller {c} --dt {point['dt']!r} "
             f"--duration {point['duration']!r} --seed {point['seed']} --rig {rig_path} --gains {gains_path} "
             f"--estimator {estimator(c)} --out {folder}" for c, folder in which]
+
+
+def export_point(sweep, index, out):
+    """Write point ``index``'s rig.toml and gains.toml in out/point-INDEX; returns (rig path, gains
+    path, the maglev experiment command lines that run it)."""
+    if not 0 <= index < len(sweep.points):
+        raise UsageError(f"--export {index}: the sweep has points 0..{len(sweep.points) - 1}")
+    point = sweep.points[index]
+    folder = prepare_out_dir(Path(out) / f"point-{index}", who="maglev sweep")
+    rig_text, gains_text = point_files(point)
+    atomic_write_text(folder / "rig.toml", rig_text)
+    atomic_write_text(folder / "gains.toml", gains_text)
+    return folder / "rig.toml", folder / "gains.toml", experiment_command(point, folder / "rig.toml",
+                                                                          folder / "gains.toml", folder)

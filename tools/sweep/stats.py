@@ -1,4 +1,5 @@
-"""A sweep's outputs from its rows: runs.csv, summary.json (and its table) and the figures.
+"""A sweep's outputs from its rows: runs.csv, summary.json (and its table), the figures, runs.mat
+and timing.json.
 
 Statistics, per controller and metric, over the runs in which that controller completed and the
 metric exists (a run shorter than 22 s has no stage 2): the median, the 5th and 95th percentiles
@@ -21,15 +22,17 @@ or the metric does not exist, the run is left out (``runs`` says how many were c
 from __future__ import annotations
 
 import csv
+import json
 import math
 import re
+from pathlib import Path
 
 import numpy as np
 
-from maglev.firmware import control
-from maglev.outputs.files import atomic_open
 from maglev.experiment.metrics import metric_names
-from maglev.sweep.engine import ENGINE_ERROR
+from maglev.firmware import control
+from maglev.outputs.files import atomic_open, atomic_write_text, deferred_interrupt
+from maglev.sweep.point import ENGINE_ERROR
 from maglev.sweep.spec import inputs_of
 
 LEAD_RMS2 = 2.0
@@ -39,6 +42,8 @@ RMS2, CHAT = "rms_stage2_m", "chattering_v_per_s"
 # The metrics the figures draw (the others are in runs.csv and summary.json).
 FIGURE_METRICS = ("rms_stage1_m", "rms_stage2_m", "max_stage2_m", "chattering_v_per_s", "convergence_time_s",
                   "saturation_fraction")
+# The files finish writes (kinds of maglev.outputs.files.KINDS).
+OUTPUT_KINDS = ("runs", "summary", "figures", "timing")
 LOG_METRICS = ("rms_stage1_m", "rms_stage2_m", "max_stage1_m", "max_stage2_m", "chattering_v_per_s")
 
 
@@ -200,6 +205,24 @@ def format_summary(summary):
 
 def _pct(frac):
     return "- (no run to compare)" if frac["fraction"] is None else f"{frac['fraction']:.1%} of {frac['runs']} runs"
+
+
+def finish(sweep, out, rows, timing, *, fmt=("png",), mat=False, who="maglev sweep"):
+    """Write runs.csv, summary.json, the figures in each of ``fmt``, runs.mat (``mat``) and timing.json
+    in ``out`` from the journal's rows (maglev.sweep.engine.execute); returns (summary, its table)."""
+    ordered = [rows[p["index"]] for p in sweep.points if p["index"] in rows]
+    summary = summarize(sweep, ordered)
+    with deferred_interrupt(who=who):
+        write_runs_csv(Path(out) / "runs.csv", ordered, sweep)
+        atomic_write_text(Path(out) / "summary.json", json.dumps(summary, indent=2) + "\n")
+        if fmt:
+            plot_sweep(out, sweep, ordered, fmt)
+        if mat:
+            from maglev.outputs.matfile import write_mat
+            write_mat(Path(out) / "runs.mat", {"runs": {c: [r.get(c) for r in ordered] for c in columns(sweep)}},
+                      summary)
+        atomic_write_text(Path(out) / "timing.json", json.dumps(timing, indent=2) + "\n")
+    return summary, format_summary(summary)
 
 
 # ------------------------------------------------------------------------------ figures
