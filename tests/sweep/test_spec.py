@@ -1,10 +1,13 @@
 """Sweep files: every refusal names the key; the points and their draws follow the seeding rule."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from helpers import write_spec
 from maglev.errors import UsageError
+from maglev.sweep import spec as spec_module
 from maglev.sweep.spec import bundled_sweeps, load_sweep
 
 BASE = "[sweep]\nduration = 1.0\n"
@@ -64,6 +67,15 @@ def test_the_bundled_sweeps_load_with_the_sizes_they_promise():
     smoke = load_sweep("smoke")
     assert len(smoke.points) <= 12 and {p["duration"] for p in smoke.points} <= {5.0}
     assert len(load_sweep("gaingrid").points) == 54
+
+
+def test_a_bundled_sweep_is_package_data_found_from_any_working_directory(tmp_path, monkeypatch):
+    here = load_sweep("smoke")
+    monkeypatch.chdir(tmp_path)
+    there = load_sweep("smoke")
+    assert there.path.is_absolute() and there.path.parent.name == "specs"
+    assert there.path.parent.parent == Path(spec_module.__file__).parent
+    assert there.digest == here.digest
 
 
 def test_points_are_the_product_in_the_documented_order(tmp_path):

@@ -207,10 +207,16 @@ def _pct(frac):
     return "- (no run to compare)" if frac["fraction"] is None else f"{frac['fraction']:.1%} of {frac['runs']} runs"
 
 
+def ordered_rows(sweep, rows):
+    """The journal's rows ({point index: row}, maglev.sweep.engine.execute) in point order: the order
+    of every output, whatever order the points finished in."""
+    return [rows[p["index"]] for p in sweep.points if p["index"] in rows]
+
+
 def finish(sweep, out, rows, timing, *, fmt=("png",), mat=False, who="maglev sweep"):
     """Write runs.csv, summary.json, the figures in each of ``fmt``, runs.mat (``mat``) and timing.json
     in ``out`` from the journal's rows (maglev.sweep.engine.execute); returns (summary, its table)."""
-    ordered = [rows[p["index"]] for p in sweep.points if p["index"] in rows]
+    ordered = ordered_rows(sweep, rows)
     summary = summarize(sweep, ordered)
     with deferred_interrupt(who=who):
         write_runs_csv(Path(out) / "runs.csv", ordered, sweep)
