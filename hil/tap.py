@@ -14,7 +14,7 @@ seconds (its "use field as timestamp" option), every other numeric field a serie
 no NaN, and PlotJuggler stops its server on a message it cannot parse, so non-finite values are
 omitted rather than sent; the datagrams stay far below its 2048-byte receive buffer.
 
-Used by the emulator for its truth stream (``maglev hil serve --tap``) and by maglev.scope.core's
+Used by the emulator for its truth stream (``maglev hil serve --tap``) and by maglev.scope.tap's
 publisher of a run.
 """
 from __future__ import annotations

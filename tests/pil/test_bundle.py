@@ -49,12 +49,12 @@ def test_the_frozen_config_is_the_experiments_numbers(tmp_path):
 
 
 def test_the_unix_bundle_loads_on_the_stand_in(runtime, tmp_path):
-    from maglev.pil import core as pil
+    from maglev.pil.runtime import standin_command
 
     build_bundle("unix", tmp_path, load_rig(None), None, 1e-3)
     node, rt = runtime
     code = "import sys, maglev_config\nprint('%08x' % maglev_config.CHECK, sys.implementation._mpy & 0x3ff)"
-    r = subprocess.run(pil.standin_command(node, rt, tmp_path, code=[code]), capture_output=True, text=True,
+    r = subprocess.run(standin_command(node, rt, tmp_path, code=[code]), capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 0, r.stderr
     check, abi = r.stdout.split()

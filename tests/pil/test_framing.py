@@ -140,7 +140,7 @@ def test_the_codec_under_micropython_gives_hil_wires_bytes(runtime, tmp_path):
     import random
     import subprocess
     from pathlib import Path
-    from maglev.pil import core as pil
+    from maglev.pil.runtime import standin_command
 
     rnd = random.Random(5)
     vectors = [(rnd.randrange(256), rnd.randrange(65536), bytes(rnd.choice((0, 1, 7, 255)) if rnd.random() < 0.3
@@ -152,7 +152,7 @@ def test_the_codec_under_micropython_gives_hil_wires_bytes(runtime, tmp_path):
     (lib / "framing.py").write_bytes((Path(framing.__file__)).read_bytes())
     node, rt = runtime
     code = "VECTORS = %r\n" % json.dumps(vectors) + MP_CODE
-    r = subprocess.run(pil.standin_command(node, rt, tmp_path, code=[code]), capture_output=True, text=True,
+    r = subprocess.run(standin_command(node, rt, tmp_path, code=[code]), capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout.strip().splitlines()[-1])

@@ -20,19 +20,20 @@ def bench_bundle(tmp_path_factory):
 
 @pytest.mark.parametrize("law", control.LAWS)
 def test_no_heap_growth_over_1000_periods_under_micropython(law, runtime, bench_bundle):
-    from maglev.pil import core as pil
+    from maglev.pil.bench import BENCH_WARM, bench_code, parse_bench, replay_stream
+    from maglev.pil.runtime import standin_command
     from maglev.experiment.core import run_controller
     from maglev.config.rigfile import load_rig
 
     rig = load_rig(None)
-    warm, n = pil.BENCH_WARM, 1000
+    warm, n = BENCH_WARM, 1000
     log = run_controller(law, duration=(warm + n + 1) * 1e-3, rig=rig)
-    (bench_bundle / "replay.bin").write_bytes(pil.replay_stream(log, rig))
+    (bench_bundle / "replay.bin").write_bytes(replay_stream(log, rig))
     node, rt = runtime
-    r = subprocess.run(pil.standin_command(node, rt, bench_bundle, code=pil.bench_code(law, 1, 0, warm, n)),
+    r = subprocess.run(standin_command(node, rt, bench_bundle, code=bench_code(law, 1, 0, warm, n)),
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    got = pil.parse_bench(r.stdout)
+    got = parse_bench(r.stdout)
     assert got["periods"] == n
     # The periods allocate (every float result is a heap object under MicroPython) ...
     assert got["allocated_b"] > 100 * n

@@ -93,7 +93,7 @@ class Cable:
 def board(runtime, tmp_path):
     """A 'board' at a serial port: the stand-in running a bundle built by hand (as after mpremote) on
     one end of a cable; the port to give maglev pil is the other end."""
-    from maglev.pil import core as pil
+    from maglev.pil.runtime import standin_command
     from maglev.pil.bundle import build_bundle
     from maglev.config.rigfile import load_rig
 
@@ -104,7 +104,7 @@ def board(runtime, tmp_path):
         build_bundle("unix", bundle, load_rig(None), None, dt)
         cable = Cable()
         node, rt = runtime
-        p = subprocess.Popen(pil.standin_command(node, rt, bundle, cable.paths[0]), stdout=subprocess.DEVNULL,
+        p = subprocess.Popen(standin_command(node, rt, bundle, cable.paths[0]), stdout=subprocess.DEVNULL,
                              stderr=subprocess.DEVNULL)
         started.append((p, cable))
         return cable.paths[1]

@@ -7,7 +7,7 @@ import pytest
 
 from maglev.firmware import framing
 from maglev.hil import wire
-from maglev.pil.core import Relay
+from maglev.pil.relay import Relay
 
 
 def frame(ftype, seq, payload):

@@ -17,7 +17,11 @@ from matplotlib import image
 
 from maglev.firmware.period import LOG_COLUMNS
 from maglev.hil.tap import UdpTap
-from maglev.scope import core as scope
+from maglev.scope.bench import synthetic_stream
+from maglev.scope.stream import RATE_HZ
+from maglev.scope.view import Scope, offscreen_figure
+from maglev.scope.viewer import Viewer
+from maglev.errors import UsageError
 from udp import closed_port, drain, listener
 
 REPO = Path(__file__).resolve().parents[2]
@@ -44,14 +48,14 @@ def test_a_runs_stream_is_its_log_and_the_scope_draws_it(tmp_path):
     rows = {row[0]: row for row in log}
     ts = [m["timestamp"] for m in got]
     # One datagram per 5 ms of run time (skipped slots aside), each one the CSV's row, bit for bit.
-    assert len(got) >= 0.9 * 1.5 * scope.RATE_HZ and np.all(np.diff(ts) >= 5e-3 - 0.5e-3)
+    assert len(got) >= 0.9 * 1.5 * RATE_HZ and np.all(np.diff(ts) >= 5e-3 - 0.5e-3)
     for m in got:
         row = rows[m["timestamp"]]
         assert [m[c] for c in LOG_COLUMNS[1:]] == row[1:].tolist()
         assert m["e"] == m["h_true"] - m["h_ref"]
         assert 0.0 <= m["period_error_us"] <= timing["max_lateness_us"] + 1e-6
     # The recorded stream, drawn headless: a screenshot of the run's last 5 s.
-    view = scope.Scope(scope.offscreen_figure("run"), "run", clock=lambda: 0.0, source="recorded")
+    view = Scope(offscreen_figure("run"), "run", clock=lambda: 0.0, source="recorded")
     for m in got:
         view.feed(m)
     view.frame()
@@ -77,9 +81,9 @@ def test_run_scope_without_a_display_is_refused_before_anything_starts(tmp_path)
 def test_the_viewer_process_draws_what_it_was_sent_and_stops_on_request(tmp_path, capfd):
     port = closed_port()
     png = tmp_path / "viewer.png"
-    viewer = scope.Viewer(port, extra=["--offscreen", "--screenshot", str(png)])
+    viewer = Viewer(port, extra=["--offscreen", "--screenshot", str(png)])
     assert viewer.url == f"udp://127.0.0.1:{port}"
-    stream = scope.synthetic_stream(150)
+    stream = synthetic_stream(150)
     tx = UdpTap(("127.0.0.1", port))
     for m in stream:
         tx.send(m)
@@ -95,8 +99,8 @@ def test_the_viewer_process_draws_what_it_was_sent_and_stops_on_request(tmp_path
 def test_a_busy_port_is_refused_with_its_number(capfd):
     sock, port = listener()
     try:
-        with pytest.raises(scope.UsageError, match=f"--scope: --port {port}: cannot listen on 127.0.0.1:{port}"):
-            scope.Viewer(port, extra=["--offscreen"])
+        with pytest.raises(UsageError, match=f"--scope: --port {port}: cannot listen on 127.0.0.1:{port}"):
+            Viewer(port, extra=["--offscreen"])
     finally:
         sock.close()
 

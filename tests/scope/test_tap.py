@@ -15,7 +15,8 @@ import pytest
 
 from maglev.firmware.period import COMMITTED, DRAINED, LOG_COLUMNS, LOST, NCOL
 from maglev.hil.tap import UdpTap
-from maglev.scope import core as scope
+from maglev.scope.stream import Target, datagram, tap_url
+from maglev.scope.tap import Tap, _Publisher
 from maglev.realtime.logstream import LogStream
 from udp import GUARD_S, closed_port, drain, listener
 
@@ -57,10 +58,10 @@ def test_datagrams_are_strict_json_without_the_non_finite_fields():
 
 def test_the_object_of_a_row_names_the_log_columns_and_scores_e_like_the_metrics():
     row = [0.25, 0.0151, 0.0149, 0.015, 1.5, 2.25, 0.1, 0.12, 2.0, 1e-4]
-    d = scope.datagram(row, 3.5e-5)
+    d = datagram(row, 3.5e-5)
     assert d["timestamp"] == 0.25 and [d[c] for c in LOG_COLUMNS[1:]] == row[1:]
     assert d["e"] == 0.0151 - 0.015 and d["period_error_us"] == 3.5e-5 * 1e6
-    card = scope.datagram([0.25, math.nan] + row[2:], 0.0)       # no truth: the measured h
+    card = datagram([0.25, math.nan] + row[2:], 0.0)       # no truth: the measured h
     assert card["e"] == 0.0149 - 0.015
 
 
@@ -81,7 +82,7 @@ def test_the_publisher_sends_the_rows_due_at_its_rate_and_leaves_the_writer_alon
     sock, port = listener()
     dt, n = 1e-3, 1500
     with LogStream(tmp_path / "log.csv", 4000) as stream:
-        tap = scope.Tap(stream, dt, scope.Target("127.0.0.1", port, rate_hz=100.0))
+        tap = Tap(stream, dt, Target("127.0.0.1", port, rate_hz=100.0))
         fill(stream, n, dt)
         counts = tap.stop()         # its last pass takes whatever it had not sent
         assert stream._counter[COMMITTED] == n
@@ -103,7 +104,7 @@ def test_the_publisher_sends_the_rows_due_at_its_rate_and_leaves_the_writer_alon
 def test_the_publisher_maps_the_ring_read_only(tmp_path):
     with LogStream(tmp_path / "log.csv", 100) as stream:
         fill(stream, 10, 1e-3)
-        pub = scope._Publisher(os.dup(stream._mem), 100, os.getpid(), 1e-3, scope.Target("127.0.0.1", closed_port(), 1000.0))
+        pub = _Publisher(os.dup(stream._mem), 100, os.getpid(), 1e-3, Target("127.0.0.1", closed_port(), 1000.0))
         with pytest.raises(TypeError):
             pub.counter[DRAINED] = 0
         pub.publish()
@@ -113,10 +114,11 @@ def test_the_publisher_maps_the_ring_read_only(tmp_path):
 
 CHILD = """
 import signal, sys
-from maglev.scope import core as scope
+from maglev.scope.stream import Target
+from maglev.scope.tap import Tap
 from maglev.realtime.logstream import LogStream
 stream = LogStream(sys.argv[1], 100)
-tap = scope.Tap(stream, 1e-3, scope.Target("127.0.0.1", int(sys.argv[2])))
+tap = Tap(stream, 1e-3, Target("127.0.0.1", int(sys.argv[2])))
 print(tap.proc.pid, flush=True)
 signal.pause()
 """
@@ -148,7 +150,7 @@ def test_the_publisher_ends_when_the_run_dies(tmp_path):
     ("udp://10.1.2.3:9000?rate=1000", ("10.1.2.3", 9000, 1000.0)),
 ])
 def test_tap_urls(text, where):
-    t = scope.tap_url(text)
+    t = tap_url(text)
     assert (t.host, t.port, t.rate_hz) == where
 
 
@@ -165,10 +167,10 @@ def test_tap_urls(text, where):
 ])
 def test_bad_tap_urls_say_what_is_wrong(text, says):
     with pytest.raises(argparse.ArgumentTypeError, match=says.replace("?", r"\?")):
-        scope.tap_url(text)
+        tap_url(text)
 
 
 def test_publisher_entry_refuses_other_arguments():
-    r = subprocess.run([sys.executable, "-m", "maglev.scope.core"], cwd=REPO, capture_output=True, text=True,
+    r = subprocess.run([sys.executable, "-m", "maglev.scope.tap"], cwd=REPO, capture_output=True, text=True,
                        timeout=GUARD_S)
     assert r.returncode == 1 and "maglev scope" in r.stderr

@@ -10,7 +10,10 @@ import numpy as np
 import pytest
 from matplotlib import colors, image
 
-from maglev.scope import core as scope
+from maglev.scope.bench import synthetic_stream
+from maglev.scope.view import Scope, offscreen_figure
+from maglev.scope.viewer import Receiver
+from maglev.errors import UsageError
 
 RATE = 200.0
 CHUNK = 50      # datagrams per frame: 4 frames per second of stream (drawing dominates the tests' time)
@@ -36,7 +39,7 @@ def play(view, stream, clock, per_frame=CHUNK):
 
 def make(kind="run", window_s=5.0):
     clock = Clock()
-    return scope.Scope(scope.offscreen_figure(kind), kind, window_s, clock=clock, source="test"), clock
+    return Scope(offscreen_figure(kind), kind, window_s, clock=clock, source="test"), clock
 
 
 def line_pixels(png, ax):
@@ -53,7 +56,7 @@ def line_pixels(png, ax):
 
 def test_a_frame_shows_every_signal_of_the_stream_in_its_panel(tmp_path):
     view, clock = make()
-    stream = scope.synthetic_stream(int(12 * RATE), RATE, seed=3)
+    stream = synthetic_stream(int(12 * RATE), RATE, seed=3)
     play(view, stream, clock)
     assert [ax.get_ylabel() for ax in view.axes] == ["h [mm]", "e [um]", "u [V]", "Delta [m/s^2]", "Delta* [m/s^3]",
                                                   "period error [us]"]
@@ -92,7 +95,7 @@ def test_a_frame_shows_every_signal_of_the_stream_in_its_panel(tmp_path):
 
 def test_the_window_rolls_and_keeps_only_its_seconds():
     view, clock = make(window_s=2.0)
-    play(view, scope.synthetic_stream(int(10 * RATE), RATE), clock)
+    play(view, synthetic_stream(int(10 * RATE), RATE), clock)
     x = view.lines[0][1].get_xdata()
     assert x[-1] == 0.0 and -2.0 <= x[0] < -2.0 + 1.0 / RATE
     assert len(view.t) == len(x) == int(2.0 * RATE) + 1
@@ -100,14 +103,14 @@ def test_the_window_rolls_and_keeps_only_its_seconds():
 
 def test_a_stream_that_starts_over_clears_the_old_one():
     view, clock = make()
-    play(view, scope.synthetic_stream(int(3 * RATE), RATE), clock)
-    play(view, scope.synthetic_stream(int(1 * RATE), RATE, seed=1), clock)
+    play(view, synthetic_stream(int(3 * RATE), RATE), clock)
+    play(view, synthetic_stream(int(1 * RATE), RATE, seed=1), clock)
     assert view.t[0] == 0.0 and len(view.t) == int(1 * RATE)
 
 
 def test_blits_until_the_data_leaves_its_axis_then_rescales_once():
     view, clock = make()
-    stream = scope.synthetic_stream(int(4 * RATE), RATE)
+    stream = synthetic_stream(int(4 * RATE), RATE)
     play(view, stream, clock)
     full, frames = view.full_draws, view.frames
     play(view, [dict(m, timestamp=4.0 + m["timestamp"]) for m in stream[:int(RATE)]], clock)
@@ -121,7 +124,7 @@ def test_blits_until_the_data_leaves_its_axis_then_rescales_once():
 
 def test_an_axis_the_data_has_shrunk_in_is_rescaled_after_a_while():
     view, clock = make()
-    stream = scope.synthetic_stream(int(10 * RATE), RATE)
+    stream = synthetic_stream(int(10 * RATE), RATE)
     big = [dict(m, period_error_us=1000.0 if i == 10 else m["period_error_us"]) for i, m in enumerate(stream)]
     play(view, big[:int(2 * RATE)], clock)
     assert view.axes[5].get_ylim()[1] > 1000.0
@@ -131,7 +134,7 @@ def test_an_axis_the_data_has_shrunk_in_is_rescaled_after_a_while():
 
 def test_missing_and_non_finite_fields_leave_gaps_not_errors():
     view, clock = make()
-    stream = [{k: v for k, v in m.items() if k not in ("h_true", "Delta_true")} for m in scope.synthetic_stream(400)]
+    stream = [{k: v for k, v in m.items() if k not in ("h_true", "Delta_true")} for m in synthetic_stream(400)]
     play(view, stream, clock)
     by_field = {field: line for _, line, field, _ in view.lines}
     assert np.isnan(by_field["h_true"].get_ydata()).all() and np.isfinite(by_field["h_meas"].get_ydata()).all()
@@ -141,7 +144,7 @@ def test_missing_and_non_finite_fields_leave_gaps_not_errors():
 
 def test_the_hil_view_draws_the_emulators_truth(tmp_path):
     view, clock = make("hil")
-    stream = scope.synthetic_stream(int(6 * RATE), RATE, kind="hil")
+    stream = synthetic_stream(int(6 * RATE), RATE, kind="hil")
     play(view, stream, clock)
     assert [ax.get_ylabel() for ax in view.axes] == ["h [mm]", "u applied [V]", "Delta [m/s^2]"]
     assert [field for _, _, field, _ in view.lines] == ["h_true", "u_applied", "Delta_true"]
@@ -157,10 +160,10 @@ def test_the_receiver_feeds_datagrams_and_counts_the_rest():
     probe.bind(("127.0.0.1", 0))
     port = probe.getsockname()[1]
     probe.close()
-    rx = scope.Receiver(port)
+    rx = Receiver(port)
     try:
         tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        good = scope.synthetic_stream(5)
+        good = synthetic_stream(5)
         for m in good:
             tx.sendto(json.dumps(m).encode(), ("127.0.0.1", port))
         for junk in (b"not json", b"[1, 2]", b'{"h_meas": 1}', b'{"timestamp": NaN}'):
@@ -169,7 +172,7 @@ def test_the_receiver_feeds_datagrams_and_counts_the_rest():
         rx.pump(view)
         assert view.datagrams == 5 and rx.bad == 4
         assert list(view.t) == [m["timestamp"] for m in good]
-        with pytest.raises(scope.UsageError, match=f"--port {port}: cannot listen"):
-            scope.Receiver(port)
+        with pytest.raises(UsageError, match=f"--port {port}: cannot listen"):
+            Receiver(port)
     finally:
         rx.close()

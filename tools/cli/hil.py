@@ -25,7 +25,7 @@ import subprocess
 import sys
 import time
 
-from maglev.scope import core as scope
+from maglev.scope import stream as scope
 from maglev.cli import UsageError, dt_s, positive_int, seed
 
 

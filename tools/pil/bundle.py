@@ -31,7 +31,6 @@ from maglev.firmware.differentiator import make_estimator, spec_of
 from maglev.firmware.params import TABLE2, axis_spec
 from maglev.firmware.period import stuck_periods
 from maglev.errors import UsageError
-from maglev.options import dt_s
 
 MARCH = {"unix": None, "rp2": "armv6m", "stm32": "armv7emsp", "esp32": "xtensawin"}
 # What a target needs: the step path (tests/micropython), the framing and the application.
@@ -99,39 +98,6 @@ back). Then, on the PC:
 
 (`maglev pil --port /dev/ttyACM0 ...` without `--no-upload` builds, uploads and resets itself.)
 """
-
-
-def add_arguments(parser) -> None:
-    sub = parser.add_subparsers(dest="firmware_command", metavar="ACTION")
-    sub.required = True
-    p = sub.add_parser("bundle", help="build the .mpy files, main.py and frozen config a board needs",
-                       description=__doc__.split("\n\n")[0])
-    p.add_argument("--target", choices=tuple(MARCH), required=True,
-                   help="unix (plain .mpy, the stand-in), rp2 (armv6m), stm32 (armv7emsp), esp32 (xtensawin)")
-    p.add_argument("--rig", metavar="FILE", help="rig TOML or bundled rig name (tools/rigs/)")
-    p.add_argument("--gains", metavar="FILE", help="TOML with [proposed] / [nftsmc1] / [nftsmc2] tables")
-    p.add_argument("--dt", type=dt_s, default=1e-3, help="control period, s (default 0.001)")
-    p.add_argument("--out", required=True, help="output folder")
-
-
-def main(args) -> int:
-    from maglev.config.gains import load_gains
-    from maglev.config.rigfile import load_rig
-
-    rig = load_rig(args.rig)
-    gains = load_gains(args.gains)
-    out = _out_dir(args.out)
-    info = build_bundle(args.target, out, rig, gains, args.dt)
-    print(f"maglev firmware bundle: {args.target} ({info['march'] or 'no -march'}), {len(info['files'])} files "
-          f"in {out}, config check {info['check']}; flashing: {out / 'README.md'}")
-    return 0
-
-
-def _out_dir(path) -> Path:
-    from maglev.outputs.files import prepare_out_dir
-
-    prepare_out_dir(path, kinds=(), who="maglev firmware bundle")
-    return Path(path)
 
 
 def _f(x: float) -> str:

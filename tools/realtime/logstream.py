@@ -24,7 +24,7 @@ write fails instead of killing the writer) truncates the file back to its last w
 the writing; ``poll()`` then returns the error, which names the file.
 
 After the rows the map holds one double per row slot, ``period_errors``, which the executive fills
-with each slot's lateness when a live view is on (maglev.scope.core). ``spawn_reader`` starts such a view's
+with each slot's lateness when a live view is on (maglev.scope.tap). ``spawn_reader`` starts such a view's
 publisher beside the writer, on the same map: it only reads, so the writer's slots stay the writer's.
 """
 from __future__ import annotations

@@ -24,7 +24,7 @@ stuck sensor), a fault the rig reports (its watchdog, a frozen sensor), a DAQ er
 could not be written (a full disk) also writes the outputs recorded so far, then fails with one
 line (exit 1).
 
-``--scope`` opens the live scope (maglev.scope.core) beside the run, ``--tap`` publishes its stream without
+``--scope`` opens the live scope (maglev.scope) beside the run, ``--tap`` publishes its stream without
 a window (for PlotJuggler): a process of their own reads the log's shared ring, so the period does
 no more than store its period error in a slot beside it.
 
@@ -49,7 +49,9 @@ from maglev.firmware.executive import CATCHUP, SKIP, SLEEP, SPIN, Executive, Tim
 from maglev.firmware.params import TABLE2, MaglevModel, make_maglev_controller
 from maglev.firmware.period import NCOL, ControlPeriod, LogRing, SafetyTrip, stuck_periods
 from maglev.firmware.reference import Reference
-from maglev.scope import core as scope
+from maglev.scope.tap import Tap
+from maglev.scope.viewer import Viewer
+from maglev.cli.scope import add_run_arguments, run_target   # argparse: leaves with add_arguments and main
 from maglev.errors import UsageError, refused_before_run
 from maglev.options import daq_url, seed
 from maglev.experiment.estimators import DEFAULT_ESTIMATORS, parse_estimator_option
@@ -101,7 +103,7 @@ def add_arguments(p):
                    help="png, svg, pdf (figures) and mat (run.mat), comma-separated (default png)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--force", action="store_true", help="replace the outputs an earlier run left in --out")
-    scope.add_run_arguments(p)
+    add_run_arguments(p)
 
 
 def run_seconds(text):
@@ -143,7 +145,7 @@ class Session:
                  margin=200e-6, rig=None, seed=0, duration=None, gains=None, log_path=None, progress=None,
                  estimator=None, prefetch=500e-6, tap=None):
         """``log_path``: stream the log there (maglev.realtime.logstream); None keeps only a short ring (jitter).
-        ``tap``: a maglev.scope.core.Target to publish the live stream to (needs ``log_path``)."""
+        ``tap``: a maglev.scope.stream.Target to publish the live stream to (needs ``log_path``)."""
         self.url = daq_url
         self.seed = seed
         self.law = law
@@ -186,7 +188,7 @@ class Session:
                                  prefetch_lead=self.prefetch,
                                  errors=self.stream.period_errors if tap is not None else None)
             if tap is not None:
-                self.tap = scope.Tap(self.stream, self.dt, tap)
+                self.tap = Tap(self.stream, self.dt, tap)
         except BaseException:
             if self.tap is not None:
                 self.tap.stop()
@@ -396,11 +398,11 @@ def main(args):
     gains = load_gains(args.gains)
     rig = load_rig(args.rig)
     estimator = estimator_arg(args.estimator, args.controller)
-    tap = scope.run_target(args)
+    tap = run_target(args)
     out = prepare_out_dir(args.out, force=args.force, replace=REFUSE, who="maglev run")
     # The window first, before the rig is opened: it is up when the first period runs, and a missing
     # display is refused before anything starts.
-    viewer = scope.Viewer(tap.port) if args.scope else None
+    viewer = Viewer(tap.port) if args.scope else None
     try:
         with refused_before_run():
             s = Session(args.daq, law=args.controller, case=args.case, rate=args.rate, wait=args.wait,
