@@ -5,7 +5,8 @@ import struct
 
 import pytest
 
-from maglev.firmware import framing
+from maglev.firmware import framing, target
+from maglev.firmware.period import LOG_COLUMNS, NCOL
 from maglev.hil import wire
 from maglev.pil.relay import Relay
 
@@ -41,6 +42,33 @@ def test_the_relay_passes_the_protocol_and_keeps_its_own_frames(ends):
     assert tgt.recv(4096) == sample              # Truth stopped at the relay
     assert list(relay.rows[1]) == list(map(float, range(8))) and relay.have_row.tolist() == [False, True]
     assert list(relay.truth[1]) == [0.02, 1.5] and relay.have_truth.tolist() == [False, True]
+
+
+class _Sent:
+    """The target's link as LinkRig writes to it (write(buffer, length)), into a socket."""
+
+    def __init__(self, sock):
+        self.sock = sock
+
+    def write(self, buf, n):
+        self.sock.sendall(bytes(buf[:n]))
+
+    readinto = None
+
+
+def test_the_log_is_the_row_of_the_period_the_target_sent_joined_with_its_truth(ends):
+    emu_pc, emu, tgt_pc, tgt = ends
+    row = [0.5 + j for j in range(NCOL)]            # ControlPeriod's row of period 0, every column told apart
+    truth = dict(zip(LOG_COLUMNS, row))
+    emu.sendall(wire.encode_truth(0, 0, (row[0], truth["h_true"], -1.0, truth["Delta_true"], -2.0, -3.0)))
+    link = target.LinkRig(_Sent(tgt), (0, 0, 0.0, 1.0, 4095), (0, 0, 0.0, 1.0, 1.0, 4095), ())
+    link.log_row(0, row)                            # as the target sends it: the row less the truth columns
+    tgt.sendall(frame(framing.REPORT, 2, struct.pack("<BIIii", 0, 1, 0, -1, -1)))
+    relay = Relay(emu_pc.fileno(), tgt_pc.fileno(), n=2)
+    relay.run()
+    assert relay.log(1).tolist() == [row]
+    with pytest.raises(RuntimeError, match=r"2 log rows or truths of periods 0\.\.1 did not arrive"):
+        relay.log(2)
 
 
 def test_a_silent_target_ends_the_run(ends):
