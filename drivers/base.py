@@ -47,6 +47,8 @@ import urllib.parse
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any, ClassVar
 
+from maglev.hil.card import from_phys, to_phys
+
 from .board import AREF_NAMES, AREFS, PCI1711, Board, Range, out_of_range_text
 from .errors import DaqClosedError, DaqError, DaqRangeError, DaqValueError
 from .rig import Rig, RigMap, read_rig
@@ -103,8 +105,8 @@ class DAQ(abc.ABC):
             self._ao_cfg[self.coil_channel] = ao.range_index(rig_map.ao_range_v)
         except DaqValueError as exc:
             raise DaqValueError(f"{self.url}: {exc}") from exc
-        # Hot-path tables, one tuple per channel: (channel, range index, aref, lo, hi - lo, maxdata) for
-        # AI and (channel, range index, lo, hi, hi - lo, maxdata) for AO, rebuilt when a range changes.
+        # Hot-path tables, one tuple per channel: (channel, range index, aref, lo, hi, maxdata) for AI and
+        # (channel, range index, lo, hi, maxdata) for AO, rebuilt when a range changes.
         self._ai: dict[int, tuple] = {}
         self._ao: dict[int, tuple] = {}
         for ch in range(ai.n_channels):
@@ -207,9 +209,9 @@ class DAQ(abc.ABC):
     def read_ai(self, channel: int) -> float:
         """Volts on an AI channel at its selected range; DaqRangeError if the code is 0 or maxdata."""
         code = self._checked_code(channel, "read_ai")
-        ch, _, _, lo, span, md = self._ai[channel]
+        ch, _, _, lo, hi, md = self._ai[channel]
         if 0 < code < md:
-            return lo + code * span / md
+            return to_phys(code, lo, hi, md)
         self.stats["ai_out_of_range"] += 1
         raise self._range_error(ch, code)
 
@@ -217,7 +219,7 @@ class DAQ(abc.ABC):
         """Set an AO channel, in volts inside its selected range. A value outside it (or NaN, inf, not a
         number) is refused, never clamped, and the channel is driven to 0 V before DaqValueError."""
         try:
-            ch, r, lo, hi, span, md = self._ao[channel]
+            ch, r, lo, hi, md = self._ao[channel]
         except (KeyError, TypeError) as exc:
             raise self._lookup_error(self.board.ao, channel, "write_ao") from exc
         try:
@@ -227,7 +229,7 @@ class DAQ(abc.ABC):
         if not ok:
             raise self._refuse(ch, volts)
         try:
-            self._write_ao_code(ch, r, int((volts - lo) / span * md + 0.5))  # comedi_from_phys
+            self._write_ao_code(ch, r, from_phys(volts, lo, hi, md))
         except DaqError:
             self.stats["io_errors"] += 1
             raise
@@ -254,11 +256,11 @@ class DAQ(abc.ABC):
     def ai_volts(self, channel: int, code: int) -> float:
         """Volts of an AI code at the channel's selected range, exactly as read_ai converts it."""
         try:
-            ch, _, _, lo, span, md = self._ai[channel]
+            ch, _, _, lo, hi, md = self._ai[channel]
         except (KeyError, TypeError) as exc:
             raise self._lookup_error(self.board.ai, channel, "ai_volts") from exc
         if 0 < code < md:
-            return lo + code * span / md
+            return to_phys(code, lo, hi, md)
         raise self._range_error(ch, code)
 
     def read_ai_many(self, channels: Iterable[int]) -> list[float]:
@@ -328,7 +330,7 @@ class DAQ(abc.ABC):
     # --------------------------------------------------------------------------- truth, lifecycle
 
     def truth(self):
-        """The emulator's truth at the held sample (maglev.hil.maglev.Truth) or None on real hardware.
+        """The emulator's truth at the held sample (maglev.hil.truth.Truth) or None on real hardware.
         Beside the data path: for loggers and scoring, never for the controller."""
         self._check_open("truth")
         return self._truth()
@@ -374,12 +376,12 @@ class DAQ(abc.ABC):
     def _build_ai(self, ch: int) -> None:
         r, aref = self._ai_cfg[ch]
         rng = self.board.ai.ranges[r]
-        self._ai[ch] = (ch, r, aref, rng.lo, rng.hi - rng.lo, self.board.ai.maxdata)
+        self._ai[ch] = (ch, r, aref, rng.lo, rng.hi, self.board.ai.maxdata)
 
     def _build_ao(self, ch: int) -> None:
         r = self._ao_cfg[ch]
         rng = self.board.ao.ranges[r]
-        self._ao[ch] = (ch, r, rng.lo, rng.hi, rng.hi - rng.lo, self.board.ao.maxdata)
+        self._ao[ch] = (ch, r, rng.lo, rng.hi, self.board.ao.maxdata)
 
     def _aref_code(self, name) -> int:
         if name not in self.board.ai.arefs:

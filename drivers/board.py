@@ -1,20 +1,18 @@
-"""Board descriptions (subdevices, channels, ranges) and comedi-like code <-> volts conversions.
+"""Board descriptions (subdevices, channels, ranges) with comedi's code <-> volts conversions.
 
 A board is described the way comedi sees it: numbered subdevices, each with a channel count, a
-maxdata (2^bits - 1) and, for analog ones, a table of ranges selected by index. The conversions
-follow comedilib:
-
-* ``to_phys(code) = lo + code*(hi - lo)/maxdata``; on an input, codes 0 and maxdata mean the signal
-  is at or past a rail, so they are reported as out of range (comedi returns NaN; we raise
-  DaqRangeError) rather than as a plausible voltage;
-* ``from_phys(v) = clamp(floor((v - lo)/(hi - lo)*maxdata + 0.5), 0, maxdata)``: comedi rounds half up,
-  not half-even as Python's round() does.
+maxdata (2^bits - 1) and, for analog ones, a table of ranges selected by index. The conversions are
+maglev.hil.card's, the ones the emulated card uses too (comedilib's rounding: see there). On an
+input, codes 0 and maxdata mean the signal is at or past a rail, so to_phys reports them as out of
+range (comedi returns NaN; we raise DaqRangeError) rather than as a plausible voltage.
 """
 from __future__ import annotations
 
 import math
 import operator
 from dataclasses import dataclass
+
+from maglev.hil import card
 
 from .errors import DaqRangeError, DaqValueError
 
@@ -85,19 +83,14 @@ class Subdevice:
             raise DaqRangeError(out_of_range_text(self, None, code, rng))
         if not 0 <= code <= md:
             raise DaqValueError(f"{self.name} code {code!r} is not in 0..{md}")
-        return rng.lo + code * (rng.hi - rng.lo) / md
+        return card.to_phys(code, rng.lo, rng.hi, md)
 
     def from_phys(self, volts: float, range_index: int) -> int:
         """Code of a voltage (comedi_from_phys): clamped to 0..maxdata, rounded half up; NaN refused."""
         rng = self.ranges[range_index]
         if volts != volts:
             raise DaqValueError(f"{self.name} voltage is NaN")
-        x = (volts - rng.lo) / (rng.hi - rng.lo) * self.maxdata
-        if x <= 0.0:
-            return 0
-        if x >= self.maxdata:
-            return self.maxdata
-        return int(x + 0.5)
+        return card.from_phys(volts, rng.lo, rng.hi, self.maxdata)
 
 
 def out_of_range_text(sub: Subdevice, channel, code: int, rng: Range) -> str:
@@ -118,13 +111,13 @@ class Board:
     do: Subdevice
 
 
-_BIPOLAR = tuple(Range(-v, v) for v in (10.0, 5.0, 2.5, 1.25, 0.625))
-
-#: Advantech PCI-1711 as comedi's adv_pci1710 driver presents it: AI 0, AO 1, DI 2, DO 3.
+#: Advantech PCI-1711 as comedi's adv_pci1710 driver presents it (maglev.hil.card): AI 0, AO 1, DI 2, DO 3.
 PCI1711 = Board(
-    name="PCI-1711",
-    ai=Subdevice("ai", 0, 16, 4095, _BIPOLAR, default_range=0, arefs=("ground", "common")),
-    ao=Subdevice("ao", 1, 2, 4095, (Range(0.0, 5.0), Range(0.0, 10.0)), default_range=0),
-    di=Subdevice("di", 2, 16, 1),
-    do=Subdevice("do", 3, 16, 1),
+    name=card.NAME,
+    ai=Subdevice("ai", 0, card.AI_CHANNELS, card.AI_MAXDATA, tuple(Range(lo, hi) for lo, hi in card.AI_RANGES),
+                 default_range=card.AI_DEFAULT_RANGE, arefs=("ground", "common")),
+    ao=Subdevice("ao", 1, card.AO_CHANNELS, card.AO_MAXDATA, tuple(Range(lo, hi) for lo, hi in card.AO_RANGES),
+                 default_range=card.AO_DEFAULT_RANGE),
+    di=Subdevice("di", 2, card.DI_CHANNELS, 1),
+    do=Subdevice("do", 3, card.DO_CHANNELS, 1),
 )

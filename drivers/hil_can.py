@@ -8,8 +8,8 @@
     hil-can:<interface>:<channel>    any other python-can interface (pcan, kvaser, gs_usb, ...)
 
 Messages are hil/maglev.dbc (maglev.hil.can_codec; frames, bus load and the slcan lines: docs/protocol.md).
-Options: those of hil-serial (timeout, silence, open_timeout, truth, reset, seed, case; see
-maglev.drivers.hil_serial: the same lockstep and realtime behaviour, faults and one-client rule) plus
+Options: those of every HIL link (timeout, silence, open_timeout, truth, reset, seed, case; see
+maglev.drivers.link: the same lockstep and realtime behaviour, faults and one-client rule) plus
 
     bitrate=N      passed to the python-can bus (default: the interface's own)
     port=N         udp_multicast only: the UDP port (default 43113, python-can's); the emulator's
@@ -32,16 +32,16 @@ from __future__ import annotations
 
 import os
 import re
-import select
 
 from maglev.hil import can_codec
 from maglev.hil import wire
+from maglev.hil.can_bus import open_bus
 from maglev.hil.slcan import parse_frame, slcan_line
 
 from .board import PCI1711
 from .errors import DaqBusyError, DaqLinkError, DaqValueError
-from .hil_serial import (LINK_OPTIONS, LinkDAQ, _flag, _positive_int, lock_exclusive, mark_tty_exclusive,
-                         read_tty, release_exclusive)
+from .link import LINK_OPTIONS, LinkDAQ, flag, positive_int
+from .ttylock import lock_exclusive, mark_tty_exclusive, read_tty, release_exclusive
 
 _MAX_LINE = 64
 # Interfaces that carry frames between processes, with no bit rate to run out of.
@@ -65,7 +65,7 @@ class HilCanDAQ(LinkDAQ):
     """The CAN link over any python-can bus."""
 
     scheme = "hil-can"
-    url_options = {**LINK_OPTIONS, "bitrate": int, "direct": _flag, "port": _positive_int}
+    url_options = {**LINK_OPTIONS, "bitrate": int, "direct": flag, "port": positive_int}
 
     def __init__(self, target: str, *, timeout: float | None = None, open_timeout: float = 2.0,
                  silence: float | None = None, truth: bool | None = None, reset: bool = True,
@@ -111,7 +111,7 @@ class HilCanDAQ(LinkDAQ):
                 # No 2 s pause after opening: the pty is no Arduino that resets on open.
                 self._bus = slcanBus(channel=channel, sleep_after_open=0, **kw)
             else:
-                self._bus = can_codec.open_bus(interface, channel, **kw)
+                self._bus = open_bus(interface, channel, **kw)
         except (can.CanError, OSError, ValueError, ImportError) as exc:
             self._release_lock()
             raise DaqLinkError(f"{self.link_name}: cannot open the bus: {exc}") from exc
@@ -167,20 +167,9 @@ class HilCanDAQ(LinkDAQ):
         self._send_frames(self._enc.control(op, arg))
 
     def _write_lines(self, data: bytes) -> None:
-        fd = self._fd
-        view = data   # a memoryview only if a write is cut: the lines go in one write, as a rule
         try:
-            while view:
-                try:
-                    n = os.write(fd, view)
-                except BlockingIOError:
-                    if not select.select([], [fd], [], self.timeout)[1]:
-                        raise OSError("the adapter takes no more bytes") from None
-                    continue
-                if n == len(view):
-                    break
-                view = memoryview(view)[n:]
-        except OSError as exc:
+            self._write_tty(self._fd, data)
+        except OSError as exc:   # a blocked output (TimeoutError) too: the adapter takes no more bytes
             self.stats["link_errors"] += 1
             raise DaqLinkError(f"{self.link_name}: sending to the emulator failed: {exc} (emulator gone?)") from exc
 

@@ -3,8 +3,8 @@
 A rig file has up to five sections, each optional (a missing one takes its defaults), each refusing
 unknown keys:
 
-    [plant]        maglev.hil.maglev.PlantParams   (the emulated plant; sim:// and the HIL emulator only)
-    [sensor]       maglev.hil.maglev.SensorParams  (the emulated sensor; sim:// and the HIL emulator only)
+    [plant]        maglev.hil.params.PlantParams   (the emulated plant; sim:// and the HIL emulator only)
+    [sensor]       maglev.hil.params.SensorParams  (the emulated sensor; sim:// and the HIL emulator only)
     [daq]          RigMap                   which AI carries the position sensor, which AO the coil
     [calibration]  Calibration              sensor volts -> metres on the real rig
     [safety]       SafetyLimits             position window and coil voltage limit
@@ -17,22 +17,23 @@ See tools/rigs/feedback-33-942.toml for a commented example.
 from __future__ import annotations
 
 import dataclasses
-import math
-import numbers
+import functools
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from .board import AREFS, PCI1711
+from maglev.hil import checks
+from maglev.hil.card import AO_V_MAX
+from maglev.hil.params import PlantParams, SensorParams
+
+from .board import AREFS
 from .errors import DaqValueError
 
 
 class RigFileError(DaqValueError):
     """A rig file or rig parameter that cannot be used (names the file, section and key)."""
 
-
-AO_V_MAX = max(r.hi for r in PCI1711.ao.ranges)
 # How far past the plant's stops the safety window may reach, as a fraction of the travel between
 # them: the window is read through the sensor, so it needs room for noise and calibration error (the
 # default reaches 0.5 mm above the upper stop and 1.5 mm below the stand, so the ball resting on the
@@ -40,32 +41,15 @@ AO_V_MAX = max(r.hi for r in PCI1711.ao.ranges)
 WINDOW_SLACK = 0.1
 
 
-def _real(cls: str, name: str, value, condition: str, ok) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise RigFileError(f"{cls}.{name}: must be a number, got {value!r}")
-    x = float(value)
-    if not math.isfinite(x) or not ok(x):
-        raise RigFileError(f"{cls}.{name}: must be {condition}, got {value!r}")
-    return x
+_real = functools.partial(checks.real, error=RigFileError)
 
 
 def _index(cls: str, name: str, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
-        raise RigFileError(f"{cls}.{name}: must be a channel number >= 0, got {value!r}")
-    return int(value)
+    return checks.integer(cls, name, value, ">= 0 (a channel number)", lambda n: n >= 0, error=RigFileError)
 
 
-class _FromDict:
-    @classmethod
-    def from_dict(cls, mapping: Mapping[str, Any]):
-        """Build from a TOML table; unknown keys raise RigFileError listing the valid ones."""
-        if not isinstance(mapping, Mapping):
-            raise RigFileError(f"{cls.__name__}: expected a table, got {type(mapping).__name__}")
-        valid = [f.name for f in dataclasses.fields(cls)]
-        unknown = [k for k in mapping if k not in valid]
-        if unknown:
-            raise RigFileError(f"{cls.__name__}: unknown key {unknown[0]!r}; valid keys: {', '.join(valid)}")
-        return cls(**mapping)
+class _FromDict(checks.FromDict):
+    _error = RigFileError
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,7 +89,7 @@ class Calibration(_FromDict):
         # A sensor whose voltage falls with h is a wiring option, so only zero gain is refused.
         object.__setattr__(self, "gain_v_per_m", _real(n, "gain_v_per_m", self.gain_v_per_m, "!= 0",
                                                        lambda x: x != 0.0))
-        object.__setattr__(self, "offset_v", _real(n, "offset_v", self.offset_v, "finite", lambda x: True))
+        object.__setattr__(self, "offset_v", _real(n, "offset_v", self.offset_v))
 
     def metres(self, volts: float) -> float:
         return (volts - self.offset_v) / self.gain_v_per_m
@@ -125,7 +109,7 @@ class SafetyLimits(_FromDict):
 
     def __post_init__(self):
         n = type(self).__name__
-        object.__setattr__(self, "h_min_m", _real(n, "h_min_m", self.h_min_m, "finite", lambda x: True))
+        object.__setattr__(self, "h_min_m", _real(n, "h_min_m", self.h_min_m))
         lo = self.h_min_m
         object.__setattr__(self, "h_max_m", _real(n, "h_max_m", self.h_max_m, f"> h_min_m ({lo})",
                                                   lambda x: x > lo))
@@ -137,22 +121,12 @@ class SafetyLimits(_FromDict):
         return self.h_min_m <= h <= self.h_max_m
 
 
-def _default_plant():
-    from maglev.hil.maglev import PlantParams
-    return PlantParams()
-
-
-def _default_sensor():
-    from maglev.hil.maglev import SensorParams
-    return SensorParams()
-
-
 @dataclasses.dataclass(frozen=True)
 class Rig:
-    """Everything a rig file says. plant and sensor describe the emulated rig (maglev.hil.maglev)."""
+    """Everything a rig file says. plant and sensor describe the emulated rig (maglev.hil.params)."""
 
-    plant: Any = dataclasses.field(default_factory=_default_plant)
-    sensor: Any = dataclasses.field(default_factory=_default_sensor)
+    plant: PlantParams = dataclasses.field(default_factory=PlantParams)
+    sensor: SensorParams = dataclasses.field(default_factory=SensorParams)
     daq: RigMap = dataclasses.field(default_factory=RigMap)
     calibration: Calibration = dataclasses.field(default_factory=Calibration)
     safety: SafetyLimits = dataclasses.field(default_factory=SafetyLimits)
@@ -172,15 +146,13 @@ class Rig:
             raise RigFileError(f"[safety] h_max_m: must be in ({p.h_min:g}, {hi:g}] m ({span}), got {w.h_max_m!r}")
 
 
-def _section_types():
-    from maglev.hil.maglev import PlantParams, SensorParams
-    return {"plant": PlantParams, "sensor": SensorParams, "daq": RigMap,
-            "calibration": Calibration, "safety": SafetyLimits}
+SECTIONS = {"plant": PlantParams, "sensor": SensorParams, "daq": RigMap, "calibration": Calibration,
+            "safety": SafetyLimits}
 
 
 def rig_from_dict(data: Mapping[str, Any], where: str = "rig") -> Rig:
     """Build a Rig from parsed TOML; `where` (the file name) prefixes every error."""
-    types = _section_types()
+    types = SECTIONS
     unknown = [k for k in data if k not in types]
     if unknown:
         raise RigFileError(f"{where}: unknown section [{unknown[0]}]; valid sections: "

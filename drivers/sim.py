@@ -1,4 +1,4 @@
-"""sim://maglev: the emulated maglev rig (maglev.hil.maglev.MaglevRig) in this process, lockstep.
+"""sim://maglev: the emulated maglev rig (maglev.hil.rig.MaglevRig) in this process, lockstep.
 
 URL grammar:
 
@@ -15,21 +15,22 @@ URL grammar:
     + the common options of maglev.drivers.base: ai_channel, ai_range, ao_channel, ao_range, aref
 
 Keyword arguments of drivers.open_daq override the URL: case, seed, dt, rig (a path or a
-maglev.drivers.rig.Rig), plant (maglev.hil.maglev.PlantParams), sensor (maglev.hil.maglev.SensorParams), rig_map, and the
+maglev.drivers.rig.Rig), plant (maglev.hil.params.PlantParams), sensor (maglev.hil.params.SensorParams), rig_map, and the
 common options. plant and sensor given as keywords win over the rig file's sections. Any jitter_*
 option makes the emulator a maglev.hil.jitter.JitteredRig (with zero spreads it equals the plain rig).
 
 Lockstep: a write_ao on the coil channel holds that voltage for one period, advances the plant to
 the next sample instant and takes the next sensor sample; reads return the held sample. Writes to
 the other AO channel only set its DAC. The DI lines read back the DO lines (a loopback, like
-pyserial's loop://). truth() gives the plant's maglev.hil.maglev.Truth at the held sample.
+pyserial's loop://). truth() gives the plant's maglev.hil.truth.Truth at the held sample.
 """
 from __future__ import annotations
 
 import dataclasses
 
 from maglev.hil.jitter import JitteredRig
-from maglev.hil.maglev import MaglevRig, PlantParams, SensorParams
+from maglev.hil.params import PlantParams, SensorParams
+from maglev.hil.rig import MaglevRig
 
 from .base import DAQ
 from .board import PCI1711
@@ -56,7 +57,7 @@ class SimDAQ(DAQ):
         sensor = sensor if sensor is not None else SensorParams()
         board = PCI1711
         if not isinstance(sensor, SensorParams):
-            raise DaqValueError(f"{url}: sensor must be a maglev.hil.maglev.SensorParams, got {type(sensor).__name__}")
+            raise DaqValueError(f"{url}: sensor must be a maglev.hil.params.SensorParams, got {type(sensor).__name__}")
         if sensor.ai_bits != 12:
             ai = dataclasses.replace(board.ai, maxdata=(1 << sensor.ai_bits) - 1)
             board = dataclasses.replace(board, name=f"PCI-1711 ({sensor.ai_bits}-bit AI)", ai=ai)

@@ -14,30 +14,25 @@ frame as one little-endian integer, with the start bit, width and sign of every 
 the DBC when it is loaded (so the DBC stays the only place they are written); tests hold every frame
 bit-exact against cantools' own encode and decode of the same file.
 
-bus_load() is the DBC's worst-case bit count of one control period (tables in docs/protocol.md);
-open_bus() opens a python-can bus for either side, with udp_multicast's group isolation.
+The bus load of a period is maglev.hil.can_load's; the python-can bus, maglev.hil.can_bus's.
 """
 from __future__ import annotations
 
-import os
-import socket
 import struct
-import sys
-from pathlib import Path
-
-import cantools
 
 from maglev.hil import wire
 from maglev.hil.wire import Command, Control, Sample, Status, TruthMsg
 
-DBC_PATH = Path(__file__).with_name("maglev.dbc")
+from .can_load import bus_load, frame_bits   # noqa: F401  (tools/dev/protocol_doc imports them from here)
+from .dbc import DBC_PATH, database
+from .truth import CAN_SIGNALS
 
 ID_STATUS = 0x080
 ID_COMMAND = 0x100
 ID_CONTROL = 0x101
 ID_SAMPLE = 0x200
-ID_TRUTH = (0x201, 0x202, 0x203, 0x204, 0x205, 0x206)   # t, h, h_dot, delta_true, u_applied, d
-TRUTH_SIGNALS = ("T", "H", "HDot", "DeltaTrue", "UApplied", "D")
+ID_TRUTH = (0x201, 0x202, 0x203, 0x204, 0x205, 0x206)   # one per truth field, in maglev.hil.truth's order
+TRUTH_SIGNALS = CAN_SIGNALS
 
 TO_EMULATOR_IDS = frozenset((ID_COMMAND, ID_CONTROL))
 TO_CONTROLLER_IDS = frozenset((ID_STATUS, ID_SAMPLE) + ID_TRUTH)
@@ -51,17 +46,6 @@ _SAMPLE_SIGNALS = ("Seq", "Period", "AiChannel", "AiRange", "Last", "AiCode")
 _STATUS_SIGNALS = ("Seq", *(name for name, _ in FLAG_SIGNALS), "CoilV", "RxBad", "SeqGaps", "WatchdogTrips")
 
 _F64 = struct.Struct("<d")
-
-_db = None
-
-
-def database():
-    """The DBC, loaded once and strictly (cantools' parse takes milliseconds)."""
-    global _db
-    if _db is None:
-        _db = cantools.database.load_file(str(DBC_PATH), strict=True)
-    return _db
-
 
 class _Fields:
     """Integer signals of one DBC message, in a fixed order, packed into and unpacked from its frame
@@ -211,7 +195,7 @@ class CanEncoder:
                 for i, (ch, rng, code) in enumerate(codes)]
 
     def truth(self, values) -> list:
-        """values: (t, h, h_dot, delta_true, u_applied, d), float64 each, bit-exact."""
+        """values: a Truth (or its fields' values in order), float64 each, bit-exact."""
         pack = _F64.pack
         return [(i, pack(v)) for i, v in zip(ID_TRUTH, values)]
 
@@ -242,7 +226,7 @@ class CanDecoder:
 
     A frame that is not for this side, has the wrong length, is remote/extended/error, or carries a
     value outside the board's limits is counted and dropped. A Sample is returned once its Last
-    frame arrives; a Truth once all six of its frames arrived in order right after a Sample.
+    frame arrives; a Truth once all its frames (one per field) arrived in order right after a Sample.
     """
 
     def __init__(self, accept_ids=TO_CONTROLLER_IDS):
@@ -353,113 +337,8 @@ class CanDecoder:
             return None
         st["frames_ok"] += 1
         self._truth.append(_F64.unpack(data)[0])
-        if i < 5:
+        if i < len(ID_TRUTH) - 1:
             return None
-        t = self._truth
-        msg = TruthMsg(self._sample_seq, self._truth_period, t[0], t[1], t[2], t[3], t[4], t[5])
+        msg = TruthMsg(self._sample_seq, self._truth_period, *self._truth)
         self._truth_period = None
         return msg
-
-
-# ------------------------------------------------------------------------------------ bus load
-
-# Frames each control period puts on the bus, by message, with one AI channel: lockstep answers the
-# coil command; realtime adds the conversion request. HIL_Status comes on top, at its cycle time.
-PERIOD_FRAMES = {"lockstep": ("HIL_Command", "HIL_Sample"),
-                 "realtime": ("HIL_Control", "HIL_Command", "HIL_Sample")}
-TRUTH_FRAMES = tuple(f"HIL_Truth_{s}" for s in ("T", "H", "HDot", "DeltaTrue", "UApplied", "D"))
-
-
-def frame_bits(dlc: int, stuffing: bool = True) -> int:
-    """Bits of one classic CAN base frame (11-bit id) with `dlc` data bytes, intermission included.
-
-    47 + 8 dlc bits unstuffed: SOF, id, RTR, IDE, r0, DLC, data, CRC (34 + 8 dlc bits, the part bit
-    stuffing applies to), CRC delimiter, ACK slot and delimiter, 7 EOF, 3 intermission. Worst-case
-    stuffing adds one bit per 4 after the first of those 34 + 8 dlc (the bound of Davis et al., 2007)."""
-    n = 34 + 8 * dlc
-    return 13 + n + ((n - 1) // 4 if stuffing else 0)
-
-
-def bus_load(mode: str, truth: bool, rate_hz: float = 1000.0, bitrate: float = 1e6) -> dict:
-    """One control period's traffic from the DBC: frames, bits (nominal and worst-case stuffing),
-    and what they need at `rate_hz` against `bitrate`."""
-    db = database()
-    names = PERIOD_FRAMES[mode] + (TRUTH_FRAMES if truth else ())
-    msgs = [db.get_message_by_name(n) for n in names]
-    status = db.get_message_by_frame_id(ID_STATUS)
-    status_per_period = 1.0 / (status.cycle_time * 1e-3 * rate_hz)
-    nominal = sum(frame_bits(m.length, False) for m in msgs) + status_per_period * frame_bits(status.length, False)
-    worst = sum(frame_bits(m.length) for m in msgs) + status_per_period * frame_bits(status.length)
-    return {"mode": mode, "truth": truth, "frames": len(msgs) + status_per_period,
-            "bits_nominal": nominal, "bits_worst": worst,
-            "mbit_s_nominal": nominal * rate_hz / 1e6, "mbit_s_worst": worst * rate_hz / 1e6,
-            "load_worst": worst * rate_hz / bitrate}
-
-
-# ------------------------------------------------------------------------------------ the bus
-
-# Linux delivers a datagram for a multicast group to every socket bound to its port unless the
-# socket opts out: python-can binds ("", port) and does not, so without this a bus on another group
-# of the same port hears this rig's frames. BSD stacks (macOS) filter by the socket's own groups.
-_MULTICAST_ALL = {socket.AF_INET: (socket.IPPROTO_IP, getattr(socket, "IP_MULTICAST_ALL", 49)),
-                  socket.AF_INET6: (socket.IPPROTO_IPV6, getattr(socket, "IPV6_MULTICAST_ALL", 29))}
-
-
-def open_bus(interface: str, channel: str, **kwargs):
-    """A python-can bus, opened the same way by the emulator and the driver.
-
-    udp_multicast (the cross-process CAN link that needs no kernel module) gets `port` and two fixes:
-    on Linux its socket hears its own group only, and it drops the frames it sent itself, which
-    multicast loops back to the sender. Raises what python-can raises; a missing msgpack (a core
-    dependency, but an install may lack it) as ImportError naming it."""
-    import can
-
-    if interface != "udp_multicast":
-        return can.Bus(interface=interface, channel=channel, **kwargs)
-    try:
-        import msgpack  # noqa: F401  (python-can needs it here and says so less clearly)
-    except ImportError:
-        raise ImportError("the udp_multicast interface needs msgpack: pip install msgpack") from None
-    return _own_group_bus()(channel, **kwargs)
-
-
-_OwnGroupBus = None
-
-
-def _own_group_bus():
-    global _OwnGroupBus
-    if _OwnGroupBus is not None:
-        return _OwnGroupBus
-    from can.interfaces.udp_multicast import UdpMulticastBus
-
-    class OwnGroupBus(UdpMulticastBus):
-        """python-can 4.x's udp_multicast (pinned <5 in pyproject) limited to its group, without its echo.
-
-        Every frame it sends carries, in python-can's `channel` field (which the interface packs
-        with the frame), a token of this bus; a received frame with that token is its own."""
-
-        def __init__(self, channel, **kwargs):
-            super().__init__(channel, **kwargs)
-            self._token = f"maglev-{os.getpid()}-{id(self):x}"
-            sock = self._multicast._socket
-            if sys.platform.startswith("linux"):
-                level, opt = _MULTICAST_ALL[sock.family]
-                try:
-                    sock.setsockopt(level, opt, 0)
-                except OSError as exc:   # IPv6 before Linux 4.20: another rig's frames would pass as ours
-                    self.shutdown()
-                    raise OSError(f"udp_multicast:{channel}: this kernel cannot keep the bus to its own "
-                                  f"group ({exc}); use an IPv4 group") from exc
-
-        def send(self, msg, timeout=None):
-            msg.channel = self._token
-            super().send(msg, timeout)
-
-        def _recv_internal(self, timeout):
-            msg, filtered = super()._recv_internal(timeout)
-            if msg is not None and msg.channel == self._token:
-                return None, False   # python-can's recv then waits on for what is left of its timeout
-            return msg, filtered
-
-    _OwnGroupBus = OwnGroupBus
-    return OwnGroupBus

@@ -1,4 +1,4 @@
-"""The HIL emulator process: the emulated rig (maglev.hil.maglev.MaglevRig) served over a serial or CAN link.
+"""The HIL emulator process: the emulated rig (maglev.hil.rig.MaglevRig) served over a serial or CAN link.
 
 Lockstep: each valid actuator command on the coil channel goes to rig.write_ao_code (the rig's own
 DAC model, then one period of the plant, which saturates to 0..u_max whatever arrives) and is answered
@@ -42,7 +42,7 @@ from maglev.hil import wire
 from maglev.hil.clock import Pacer, Watchdog
 from maglev.hil.faults import Faults
 from maglev.hil.links import PeerGone
-from maglev.hil.maglev import ao_volts
+from maglev.hil.card import ao_volts
 from maglev.hil.wire import Command
 
 STATUS_EVERY = 100      # lockstep: periods between unsolicited Status messages
@@ -326,9 +326,7 @@ class Emulator:
         self.link.flush(now)
         if self.tap is not None and now >= self._tap_due:
             self._tap_due = now + self.tap_every_s
-            tr = self.rig.truth
-            self.tap.send({"timestamp": tr.t, "h_true": tr.h, "h_dot_true": tr.h_dot, "u_applied": tr.u_applied,
-                           "Delta_true": tr.delta_true, "disturbance": tr.d})
+            self.tap.send(self.rig.truth.tap())
 
     def run(self, wake_fd=None) -> str:
         """Serve until a signal (a byte on wake_fd), or the peer left for longer than linger_s.

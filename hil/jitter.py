@@ -35,7 +35,8 @@ import numpy as np
 
 from collections import deque
 
-from maglev.hil.maglev import MaglevRig
+from .checks import seed as _seed
+from .rig import MaglevRig
 
 DISTRIBUTIONS = ("uniform", "gaussian")
 _BLOCK = 4096
@@ -89,18 +90,14 @@ class JitteredRig(MaglevRig):
         if dist not in DISTRIBUTIONS:
             raise ValueError(f"JitteredRig: dist must be one of {', '.join(DISTRIBUTIONS)}, got {dist!r}")
         self.dist = dist
-        if isinstance(jitter_seed, bool) or not isinstance(jitter_seed, numbers.Integral) or jitter_seed < 0:
-            raise ValueError(f"JitteredRig: jitter_seed must be a non-negative integer, got {jitter_seed!r}")
-        self.jitter_seed = int(jitter_seed)
+        self.jitter_seed = _seed("JitteredRig", jitter_seed, "jitter_seed")
         self._sample_delay = None   # set by reset, which MaglevRig.__init__ calls
         super().__init__(*args, **kwargs)
 
     def reset(self, seed: int | None = None, jitter_seed: int | None = None) -> None:
         """As MaglevRig.reset; the delay streams restart too (from ``jitter_seed`` if given)."""
         if jitter_seed is not None:
-            if isinstance(jitter_seed, bool) or not isinstance(jitter_seed, numbers.Integral) or jitter_seed < 0:
-                raise ValueError(f"JitteredRig: jitter_seed must be a non-negative integer, got {jitter_seed!r}")
-            self.jitter_seed = int(jitter_seed)
+            self.jitter_seed = _seed("JitteredRig", jitter_seed, "jitter_seed")
         base = np.random.PCG64(self.jitter_seed)
         self._sample_delay = _DelayStream(np.random.Generator(base), self.dist, self.sample_us * 1e-6,
                                           _MAX_FRACTION * self.dt)

@@ -15,7 +15,8 @@ import tty
 from collections import deque
 
 from maglev.hil import wire
-from maglev.hil.can_codec import CanDecoder, CanEncoder, TO_EMULATOR_IDS, open_bus
+from maglev.hil.can_bus import open_bus
+from maglev.hil.can_codec import CanDecoder, CanEncoder, TO_EMULATOR_IDS
 from maglev.hil.faults import Faults, corrupt_bytes, corrupt_line
 from maglev.hil.slcan import SlcanAdapter
 

@@ -28,6 +28,10 @@ import struct
 import zlib
 from typing import NamedTuple
 
+from . import card
+from .truth import FIELDS as TRUTH_FIELDS
+from .truth import Truth
+
 VERSION = 1
 DEFAULT_BAUD = 1_000_000   # bit/s of a real serial line, both ends (a pty has none)
 
@@ -58,12 +62,13 @@ FLAG_REALTIME = 8   # the plant runs on the wall clock (else lockstep)
 FLAG_PEER_ERRORS = 16  # the emulator has received bad frames
 FLAG_BUSY = 32      # this Status answers a reset, case or truth request refused: another session is live
 
-# PCI-1711 limits the decoders enforce (a code or channel outside them is a bad frame).
-AI_CHANNELS = 16
-AI_RANGES = 5
-AO_CHANNELS = 2
-AO_RANGES = 2
-MAXDATA = 4095
+# PCI-1711 limits the decoders enforce (a code or channel outside them is a bad frame): counts of
+# channels and ranges, and the codes' maxdata (12 bits, AI and AO alike).
+AI_CHANNELS = card.AI_CHANNELS
+AI_RANGES = len(card.AI_RANGES)
+AO_CHANNELS = card.AO_CHANNELS
+AO_RANGES = len(card.AO_RANGES)
+MAXDATA = card.AO_MAXDATA   # == card.AI_MAXDATA (tests/link/test_wire.py)
 
 
 class Command(NamedTuple):
@@ -85,15 +90,14 @@ class Sample(NamedTuple):
     codes: tuple   # ((channel, range_index, code), ...)
 
 
-class TruthMsg(NamedTuple):
-    seq: int
-    period: int
-    t: float
-    h: float
-    h_dot: float
-    delta_true: float
-    u_applied: float
-    d: float
+class TruthMsg(NamedTuple("TruthMsg", [("seq", int), ("period", int), *[(f, float) for f in TRUTH_FIELDS]])):
+    """A Truth on the link: the period (or conversion tag) it belongs to, then maglev.hil.truth's fields."""
+
+    __slots__ = ()
+
+    @property
+    def truth(self) -> Truth:
+        return Truth._make(self[2:])
 
 
 class Status(NamedTuple):
@@ -207,13 +211,15 @@ def cobs_encode_py(data: bytes) -> bytes:
 
 def cobs_decode_py(enc) -> bytes:
     """Inverse of cobs_encode; ValueError on a block that runs past the end or a 0x00 inside."""
+    # Anywhere inside, not only where a code byte is due: a block's data bytes are copied as they are,
+    # so a 0x00 among them would come out as data (the cobs package refuses it too).
+    if 0 in enc:
+        raise ValueError("0x00 inside a COBS frame")
     out = bytearray()
     i = 0
     n = len(enc)
     while i < n:
         code = enc[i]
-        if code == 0:
-            raise ValueError("0x00 inside a COBS frame")
         j = i + code
         if j > n:
             raise ValueError("COBS block runs past the end of the frame")
@@ -257,7 +263,7 @@ _CONTROL = struct.Struct("<Bq")       # op, arg
 _SAMPLE_HEAD = struct.Struct("<IB")   # period, number of channels
 _SAMPLE_CH = struct.Struct("<BBH")    # channel, range_index, code
 _SAMPLE_1 = struct.Struct("<IBBBH")   # a one-channel sample in one go
-_TRUTH = struct.Struct("<I6d")        # period, t, h, h_dot, delta_true, u_applied, d
+_TRUTH = struct.Struct("<I" + "d" * len(TRUTH_FIELDS))   # period, then the truth's fields
 _STATUS = struct.Struct("<IHdIIII")   # period, flags, coil_v, rx_ok, rx_bad, seq_gaps, watchdog_trips
 HEADER_SIZE = _HDR.size
 MIN_FRAME = _HDR.size + _CRC.size
@@ -306,7 +312,7 @@ def encode_sample(seq: int, period: int, codes) -> bytes:
 
 
 def encode_truth(seq: int, period: int, tr) -> bytes:
-    """A Truth frame from (t, h, h_dot, delta_true, u_applied, d)."""
+    """A Truth frame from a Truth (or its fields' values, in maglev.hil.truth.FIELDS order)."""
     return _frame(TRUTH, seq, _TRUTH.pack(period, *tr))
 
 

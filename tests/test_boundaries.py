@@ -20,9 +20,11 @@ BARE = set(FOLDERS) - {"maglev"}
 ALLOWED = {
     "maglev.firmware": ("maglev.firmware",),
     "maglev.hil": ("maglev.hil", "maglev.firmware"),          # never drivers or the tools
-    "maglev.drivers": ("maglev.drivers", "maglev.hil.card", "maglev.hil.plant", "maglev.hil.params",
-                       "maglev.hil.rig", "maglev.hil.maglev", "maglev.hil.jitter", "maglev.hil.wire",
-                       "maglev.hil.truth", "maglev.hil.can_codec", "maglev.hil.slcan"),
+    # the card, the rig file's parameter classes and their checks, the emulated rig for sim://, the
+    # links' codecs and bus
+    "maglev.drivers": ("maglev.drivers", "maglev.hil.card", "maglev.hil.checks", "maglev.hil.params",
+                       "maglev.hil.rig", "maglev.hil.jitter", "maglev.hil.wire", "maglev.hil.can_codec",
+                       "maglev.hil.can_bus", "maglev.hil.slcan"),
 }
 CLI = "maglev.cli"
 # Developer tools in tools/ that the wheel leaves out.

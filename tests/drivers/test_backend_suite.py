@@ -10,7 +10,7 @@ import pytest
 
 from maglev import drivers
 from maglev.drivers import DaqClosedError, DaqError, DaqRangeError, DaqValueError
-from maglev.hil.maglev import ai_volts, ao_code
+from maglev.hil.card import ai_volts, ao_code
 
 def test_real_card():
     """The suite also runs on a real card (the "real" backend) when MAGLEV_TEST_DAQ names one."""

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from maglev import drivers
 from maglev.drivers import (PCI1711, DaqClosedError, DaqDeviceError, DaqError, DaqLibraryError, DaqLinkError,
                      DaqProtocolError, DaqRangeError, DaqTimeoutError, DaqValueError, Range)
-from maglev.hil.maglev import ai_code, ai_volts, ao_code
+from maglev.hil.card import ai_code, ai_volts, ao_code
 
 
 def test_pci1711_description():
@@ -80,7 +80,7 @@ def test_exception_tree():
     ("sim://maglev?seed=1&seed=2", r"option 'seed' given twice"),
     ("sim://maglev?case", r"malformed options 'case' \(expected name=value&...\)"),
     ("sim://maglev?aref=diff", r"AI aref 'diff' is not supported by PCI-1711; valid: ground, common"),
-    ("sim://maglev?ai_range=-5", r"RigMap.ai_range_v: must be > 0 V, got -5.0"),
+    ("sim://maglev?ai_range=-5", r"RigMap.ai_range_v: must satisfy > 0 V, got -5.0"),
 ])
 def test_bad_urls_name_the_problem_and_the_valid_choices(url, match):
     with pytest.raises(DaqValueError, match=match):
@@ -111,9 +111,9 @@ def test_registry_and_lazy_imports():
     assert drivers.BACKENDS == {"sim": "maglev.drivers.sim:SimDAQ", "comedi": "maglev.drivers.comedi:ComediDAQ",
                                 "hil-serial": "maglev.drivers.hil_serial:HilSerialDAQ",
                                 "hil-can": "maglev.drivers.hil_can:HilCanDAQ"}
-    code = ("import sys, drivers, maglev.drivers.rig; "
+    code = ("import sys, maglev.drivers, maglev.drivers.rig; "
             "print(sorted(m for m in ('maglev.drivers.sim', 'maglev.drivers.comedi', 'maglev.drivers.hil_serial', 'maglev.drivers.hil_can', "
-            "'maglev.hil.maglev', 'numpy', 'ctypes') if m in sys.modules))")
+            "'maglev.drivers.link', 'maglev.hil.rig', 'maglev.hil.plant', 'numpy', 'ctypes') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
 

@@ -7,7 +7,7 @@ import re
 import pytest
 
 from maglev.drivers.rig import Calibration, Rig, RigFileError, RigMap, SafetyLimits
-from maglev.hil.maglev import PlantParams, SensorParams
+from maglev.hil.params import PlantParams, SensorParams
 from maglev.config.rigfile import RIGS_DIR, bundled_rigs, load_rig
 
 EXAMPLE = RIGS_DIR / "feedback-33-942.toml"
@@ -36,16 +36,16 @@ def test_safety_window():
 
 
 @pytest.mark.parametrize("make,match", [
-    (lambda: RigMap(ai_channel=-1), r"RigMap.ai_channel: must be a channel number >= 0, got -1"),
-    (lambda: RigMap(ao_channel=1.0), r"RigMap.ao_channel: must be a channel number"),
-    (lambda: RigMap(ai_range_v=0), r"RigMap.ai_range_v: must be > 0 V, got 0"),
-    (lambda: RigMap(ao_range_v="5"), r"RigMap.ao_range_v: must be a number, got '5'"),
+    (lambda: RigMap(ai_channel=-1), r"RigMap.ai_channel: must satisfy >= 0 \(a channel number\), got -1"),
+    (lambda: RigMap(ao_channel=1.0), r"RigMap.ao_channel: must be an integer, >= 0 \(a channel number\), got 1.0"),
+    (lambda: RigMap(ai_range_v=0), r"RigMap.ai_range_v: must satisfy > 0 V, got 0"),
+    (lambda: RigMap(ao_range_v="5"), r"RigMap.ao_range_v: must be a real number, got '5'"),
     (lambda: RigMap(aref="floating"), r"RigMap.aref: must be one of ground, common, diff, other"),
-    (lambda: Calibration(gain_v_per_m=0.0), r"Calibration.gain_v_per_m: must be != 0"),
-    (lambda: Calibration(offset_v=math.nan), r"Calibration.offset_v: must be finite, got nan"),
-    (lambda: SafetyLimits(h_min_m=0.02, h_max_m=0.01), r"SafetyLimits.h_max_m: must be > h_min_m \(0.02\)"),
-    (lambda: SafetyLimits(u_max_v=-1), r"SafetyLimits.u_max_v: must be > 0 and <= 10 V"),
-    (lambda: SafetyLimits(u_max_v=10.01), r"SafetyLimits.u_max_v: must be > 0 and <= 10 V \(the PCI-1711 AO range\)"),
+    (lambda: Calibration(gain_v_per_m=0.0), r"Calibration.gain_v_per_m: must satisfy != 0"),
+    (lambda: Calibration(offset_v=math.nan), r"Calibration.offset_v: must satisfy finite, got nan"),
+    (lambda: SafetyLimits(h_min_m=0.02, h_max_m=0.01), r"SafetyLimits.h_max_m: must satisfy > h_min_m \(0.02\)"),
+    (lambda: SafetyLimits(u_max_v=-1), r"SafetyLimits.u_max_v: must satisfy > 0 and <= 10 V"),
+    (lambda: SafetyLimits(u_max_v=10.01), r"SafetyLimits.u_max_v: must satisfy > 0 and <= 10 V \(the PCI-1711 AO range\)"),
     (lambda: RigMap.from_dict({"ai_chanel": 1}), r"RigMap: unknown key 'ai_chanel'; valid keys: ai_channel, "),
     (lambda: SafetyLimits.from_dict([1]), r"SafetyLimits: expected a table, got list"),
 ])
@@ -85,15 +85,15 @@ def test_partial_file_takes_defaults(tmp_path):
                                              r"\[plant\], \[sensor\], \[daq\], \[calibration\], \[safety\]"),
     ("[daq]\nai_channel = 0\nchannel = 1\n", r"rig file .*rig.toml: \[daq\] unknown key 'channel'"),
     ("[plant]\nmass = -1\n", r"rig file .*rig.toml: \[plant\] mass: must satisfy > 0"),
-    ("[sensor]\nnoise = 1\n", r"rig file .*rig.toml: \[sensor\] unknown parameter 'noise'"),
-    ("[safety]\nh_max_m = 0.001\n", r"\[safety\] h_max_m: must be > h_min_m"),
+    ("[sensor]\nnoise = 1\n", r"rig file .*rig.toml: \[sensor\] unknown key 'noise'"),
+    ("[safety]\nh_max_m = 0.001\n", r"\[safety\] h_max_m: must satisfy > h_min_m"),
     ("[daq\n", r"rig file .*rig.toml: not valid TOML"),
     ("ai_channel = 1\n", r"unknown section \[ai_channel\]"),
     # past the physical limits: the message names the bound
     ("[plant]\nu_max = 1000\n", r"\[plant\] u_max: must satisfy 0 < u_max <= 10 V .*, got 1000$"),
     ("[plant]\nsubsteps = 3e6\n", r"\[plant\] substeps: must be an integer, 1 <= substeps <= 1000, got 3000000.0$"),
     ("[plant]\nsubsteps = 3000000\n", r"\[plant\] substeps: must satisfy 1 <= substeps <= 1000, got 3000000$"),
-    ("[safety]\nu_max_v = 1000\n", r"\[safety\] u_max_v: must be > 0 and <= 10 V .*, got 1000$"),
+    ("[safety]\nu_max_v = 1000\n", r"\[safety\] u_max_v: must satisfy > 0 and <= 10 V .*, got 1000$"),
     ("[safety]\nh_min_m = -1e300\nh_max_m = 1e300\n", r"\[safety\] h_min_m: must be in \[0, 0.026\) m .*, got -1e\+300$"),
     ("[safety]\nh_max_m = 1e300\n", r"\[safety\] h_max_m: must be in \(0.002, 0.0284\] m .*, got 1e\+300$"),
     # entirely below the stand, where the ball can never be

@@ -8,7 +8,8 @@ import pytest
 from maglev import drivers
 from maglev.drivers import DaqValueError
 from maglev.drivers.rig import RigMap
-from maglev.hil.maglev import PlantParams, SensorParams, Truth
+from maglev.hil.params import PlantParams, SensorParams
+from maglev.hil.truth import Truth
 
 
 def test_lockstep_one_coil_write_is_one_period():
@@ -83,7 +84,7 @@ def test_a_higher_resolution_sensor_adc_changes_the_board_maxdata():
     ("sim://elsewhere", {}, "unknown sim target 'elsewhere'; valid: maglev"),
     ("sim://maglev?case=3", {}, "disturbance case must be 0, 1 or 2, got 3"),
     ("sim://maglev?dt=-1", {}, "dt: must satisfy > 0"),
-    ("sim://maglev", {"sensor": "loud"}, "sensor must be a maglev.hil.maglev.SensorParams"),
+    ("sim://maglev", {"sensor": "loud"}, "sensor must be a maglev.hil.params.SensorParams"),
     ("sim://maglev", {"plant": 3}, "params must be a PlantParams"),
     ("sim://maglev", {"rig_map": {"ai_channel": 1}}, "rig_map must be a maglev.drivers.rig.RigMap"),
 ])

@@ -10,7 +10,8 @@ from maglev.firmware.params import make_maglev_controller
 from maglev.firmware.period import NCOL, ControlPeriod, LogRing
 from maglev.firmware.reference import Reference
 from maglev.hil.jitter import JitteredRig
-from maglev.hil.maglev import MaglevPlant, MaglevRig
+from maglev.hil.plant import MaglevPlant
+from maglev.hil.rig import MaglevRig
 from maglev.realtime.jitter import doubling_spread, parse_spreads
 from maglev.config.rigfile import load_rig
 
@@ -61,25 +62,72 @@ def test_same_seed_same_log_other_seed_other_log(dist):
         assert delay.max() > 600e-6          # a half-normal of scale 300 us has a tail past 2 sigma
 
 
-def test_previous_voltage_is_held_until_the_actuation_instant():
-    rig = JitteredRig(case=1, seed=0, dt=DT, sample_us=200.0, delay_us=600.0, jitter_seed=4)
+class Given:
+    """Delays in seconds handed out in order, in place of a JitteredRig's seeded delay stream, so that
+    every sample and actuation instant below is known beforehand."""
+
+    def __init__(self, *seconds):
+        self.values = list(seconds)
+
+    def next(self):
+        return self.values.pop(0)
+
+
+def given_rig(sample_delays, actuation_delays):
+    rig = JitteredRig(case=1, seed=0, dt=DT, sample_us=1.0, delay_us=1.0)
+    rig._sample_delay = Given(*sample_delays)
+    rig._act_delay = Given(*actuation_delays)
+    return rig
+
+
+def check_against_hand_integration(rig, volts, expected):
+    """expected[k] = (a_k, s_k+1, pieces): the actuation instant and the next sample instant worked out
+    by hand from the module docstring's rules, and the (volts, from, to) pieces the plant must be
+    integrated over between s_k and s_k+1. The plant state must be bit for bit that integration."""
     ref = MaglevPlant(rig.plant_params, case=1)
-    u_prev = 0.0
-    volts = [3.9, 4.2, 3.0, 3.6, 4.4, 2.0] * 50
-    for k, u in enumerate(volts):
-        s = rig.t
-        d0 = s - k * DT
+    for u, (a, s1, pieces) in zip(volts, expected):
         rig.step(u)
-        a = rig.last_actuation
-        s1 = rig.t
-        assert k * DT + d0 <= a < s1 and a - k * DT <= 0.999 * DT + 1e-12
-        # The same two sub-intervals by hand: u_prev on [s_k, a_k], u on [a_k, s_k+1].
-        if a > s:
-            ref.step(u_prev, a - s, s)
-        ref.step(u, s1 - a, a)
+        for v, t0, t1 in pieces:
+            ref.step(v, t1 - t0, t0)
+        assert (rig.last_actuation, rig.t) == (a, s1)
         assert (rig.plant.h, rig.plant.h_dot) == (ref.h, ref.h_dot)
-        u_prev = u
-    assert rig.plant.h < 0.026                  # the ball lifted: the check above was not all on the stand
+
+
+def test_previous_voltage_is_held_until_the_actuation_instant():
+    """a_k = t_k + max(tau_k, delta_k): the older voltage holds the coil until then."""
+    u = [4.2, 3.9, 4.4, 3.6]
+    rig = given_rig([0.3e-3, 0.1e-3, 0.6e-3, 0.2e-3], [0.2e-3, 0.5e-3, 0.05e-3, 0.9e-3])
+    s1, s2, s3, s4 = 1 * DT + 0.3e-3, 2 * DT + 0.1e-3, 3 * DT + 0.6e-3, 4 * DT + 0.2e-3
+    a0 = 0 * DT + 0.2e-3            # tau 0.2 ms after t_0 (the first sample is not delayed)
+    a1 = 1 * DT + 0.5e-3            # tau 0.5 > delta 0.3
+    a2 = s2                         # tau 0.05 < delta 0.1: not before the sample it answers
+    a3 = 3 * DT + 0.9e-3            # tau 0.9 > delta 0.6
+    check_against_hand_integration(rig, u, [
+        (a0, s1, [(0.0, 0.0, a0), (u[0], a0, s1)]),
+        (a1, s2, [(u[0], s1, a1), (u[1], a1, s2)]),
+        (a2, s3, [(u[2], s2, s3)]),
+        (a3, s4, [(u[2], s3, a3), (u[3], a3, s4)]),
+    ])
+    assert rig.plant.h < 0.026   # the ball lifted: the voltages, and so the instants, mattered
+
+
+def test_actuation_delays_beyond_a_period_act_in_order():
+    """Latencies of several periods: first in, first out, and a later write that reaches the coil at
+    the same instant as earlier ones supersedes them."""
+    u = [4.2, 3.9, 4.4, 3.6, 4.0]
+    rig = given_rig([0.0] * 5, [2.5e-3, 0.2e-3, 0.3e-3, 0.1e-3, 0.1e-3])
+    a0 = 0 * DT + 2.5e-3            # 2.5 periods late
+    # a_1 = 1.2 ms and a_2 = 2.3 ms would overtake a_0: they wait for it (FIFO), all three at 2.5 ms,
+    # where u_2, the last written, is the one left on the coil.
+    a3, a4 = 3 * DT + 0.1e-3, 4 * DT + 0.1e-3
+    check_against_hand_integration(rig, u, [
+        (a0, 1 * DT, [(0.0, 0.0, 1 * DT)]),
+        (a0, 2 * DT, [(0.0, 1 * DT, 2 * DT)]),
+        (a0, 3 * DT, [(0.0, 2 * DT, a0), (u[2], a0, 3 * DT)]),
+        (a3, 4 * DT, [(u[2], 3 * DT, a3), (u[3], a3, 4 * DT)]),
+        (a4, 5 * DT, [(u[3], 4 * DT, a4), (u[4], a4, 5 * DT)]),
+    ])
+    assert rig.plant.h < 0.026
 
 
 def test_bad_jitter_options_are_refused():
@@ -96,33 +144,3 @@ def test_doubling_spread_interpolates_and_says_never():
     assert doubling_spread([0, 100, 200], [1.0, 1.2, 1.9]) is None
     assert doubling_spread([0, 50], [1.0, 2.0]) == 50
     assert parse_spreads("400,50") == [0.0, 50.0, 400.0]
-
-
-def test_actuation_delays_beyond_a_period_act_in_order():
-    """Latencies of several periods: every write acts once, in the order written, no earlier than its
-    period, and the plant matches a hand integration through the queued actuation instants."""
-    from collections import deque
-    rig = JitteredRig(case=1, seed=0, dt=DT, sample_us=0.0, delay_us=5000.0, jitter_seed=9)
-    ref = MaglevPlant(rig.plant_params, case=1)
-    pending, u_now, acts = deque(), 0.0, []
-    volts = [3.9, 4.2, 3.0, 3.6, 4.4, 2.0] * 80
-    for k, u in enumerate(volts):
-        s = rig.t
-        rig.step(u)
-        a = rig.last_actuation
-        acts.append(a)
-        assert a >= k * DT
-        pending.append((a, u))
-        s1 = rig.t
-        while pending and pending[0][0] <= s1:
-            at, v = pending.popleft()
-            if at > s:
-                ref.step(u_now, at - s, s)
-                s = at
-            u_now = v
-        ref.step(u_now, s1 - s, s)
-        assert (rig.plant.h, rig.plant.h_dot) == (ref.h, ref.h_dot)
-    assert all(b >= a for a, b in zip(acts, acts[1:]))            # first in, first out
-    lat = np.array(acts) - np.arange(len(acts)) * DT
-    assert lat.max() > 2 * DT                                      # really several periods late
-    assert lat.max() <= 5000e-6 + 1e-12       # a_k <= max over j <= k of (t_j + tau_j) <= t_k + 5 ms

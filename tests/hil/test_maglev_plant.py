@@ -1,11 +1,14 @@
-"""Plant physics of maglev.hil.maglev: eq (40), stops, saturation, coil lag, RK4, disturbances, params."""
+"""Plant physics of maglev.hil.plant: eq (40), stops, saturation, coil lag, RK4, disturbances, params."""
 import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from maglev.hil.maglev import MaglevPlant, MaglevRig, PlantParams, SensorParams, disturbance
+from maglev.hil.disturbance import disturbance
+from maglev.hil.params import PlantParams, SensorParams
+from maglev.hil.plant import MaglevPlant
+from maglev.hil.rig import MaglevRig
 
 G = 9.81
 GAMMA = 1.34557e-3
@@ -366,9 +369,9 @@ def test_from_dict_accepts_toml_values_and_refuses_unknown_keys():
     p = PlantParams.from_dict({"h0": 0.02, "v0": 0, "substeps": 8})
     assert p.h0 == 0.02 and p.v0 == 0.0 and isinstance(p.v0, float) and p.substeps == 8
     assert SensorParams.from_dict({}) == SensorParams()
-    with pytest.raises(ValueError, match=r"unknown parameter 'hmin'.*h_min.*substeps"):
+    with pytest.raises(ValueError, match=r"unknown key 'hmin'.*h_min.*substeps"):
         PlantParams.from_dict({"hmin": 0.003})
-    with pytest.raises(ValueError, match=r"unknown parameter 'gain'.*gain_v_per_m.*ai_bits"):
+    with pytest.raises(ValueError, match=r"unknown key 'gain'.*gain_v_per_m.*ai_bits"):
         SensorParams.from_dict({"gain": 200.0})
     with pytest.raises(ValueError, match="table"):
         PlantParams.from_dict([("h0", 0.02)])

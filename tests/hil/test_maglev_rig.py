@@ -1,11 +1,13 @@
-"""The emulated rig of maglev.hil.maglev: sensor, ADC/DAC conversions, sample-and-hold, lockstep, determinism."""
+"""The emulated rig of maglev.hil.rig: sensor, ADC/DAC conversions, sample-and-hold, lockstep, determinism."""
 import math
 import statistics
 
 import pytest
 
-from maglev.hil.maglev import (AI_RANGES, AO_RANGES, MaglevRig, SensorParams, Truth, ai_code, ai_volts,
-                        ao_code, ao_volts)
+from maglev.hil.card import AI_RANGES, AO_RANGES, ai_code, ai_volts, ao_code, ao_volts
+from maglev.hil.params import SensorParams
+from maglev.hil.rig import MaglevRig
+from maglev.hil.truth import Truth
 
 H_REF = 0.015
 U0 = H_REF * math.sqrt(9.81 / 1.34557e-3)

@@ -14,7 +14,7 @@ import pytest
 from maglev.hil import emulator
 from maglev.hil import links
 from maglev.hil.faults import Faults
-from maglev.hil.maglev import MaglevRig
+from maglev.hil.rig import MaglevRig
 
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(Path(__file__).parent))   # lockstep.py, the tests' shared drive pattern

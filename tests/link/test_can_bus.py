@@ -13,7 +13,7 @@ from lockstep import drive, reference
 
 from maglev import drivers
 from maglev.drivers import hil_can
-from maglev.hil import can_codec
+from maglev.hil import can_bus
 from maglev.hil import links
 from maglev.hil import wire
 from maglev.hil.faults import Faults
@@ -69,7 +69,7 @@ def test_two_rigs_on_two_groups_of_one_port_do_not_hear_each_other(served):
     g1, g2, g3 = _groups(3)
     port = _free_udp_port()
     emus = [served(f"can:udp_multicast:{g}?port={port}") for g in (g1, g2)]
-    outsider = can_codec.open_bus("udp_multicast", g3, port=port)
+    outsider = can_bus.open_bus("udp_multicast", g3, port=port)
     try:
         daqs = [drivers.open_daq(e.url + "&timeout=1") for e in emus]
         try:
@@ -100,7 +100,7 @@ def test_without_the_group_limit_a_python_can_bus_hears_other_groups():
     port = _free_udp_port()
     sender = can.Bus(interface="udp_multicast", channel=g1, port=port)
     plain = can.Bus(interface="udp_multicast", channel=g2, port=port)
-    limited = can_codec.open_bus("udp_multicast", g2, port=port)
+    limited = can_bus.open_bus("udp_multicast", g2, port=port)
     try:
         sender.send(can.Message(arbitration_id=0x100, data=b"\x01\x02\x03\x04", is_extended_id=False))
         assert plain.recv(1.0) is not None

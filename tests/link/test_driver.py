@@ -14,7 +14,7 @@ from maglev.hil import emulator
 from maglev.hil import links
 from maglev.hil import wire
 from maglev.hil.faults import Faults, parse_fault_spec
-from maglev.hil.maglev import MaglevRig
+from maglev.hil.rig import MaglevRig
 from maglev.hil.slcan import slcan_line
 
 LINKS = ["serial", "can"]

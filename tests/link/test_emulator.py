@@ -14,7 +14,7 @@ from maglev.hil.emulator import Emulator
 from maglev.hil.faults import Faults, parse_fault_spec
 from maglev.hil.links import SerialLink, SlcanPtyLink
 from maglev.hil.slcan import slcan_line
-from maglev.hil.maglev import MaglevRig
+from maglev.hil.rig import MaglevRig
 from maglev.hil.wire import Command, Control, Sample, Status, TruthMsg
 
 

@@ -8,7 +8,7 @@ import zlib
 
 import pytest
 from cobs import cobs as cobs_pkg
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from maglev.hil import wire
@@ -66,13 +66,42 @@ def _decoded_or_error(fn, enc):
         return "error"
 
 
+# A 0x00 inside a block's data: the pure-Python decoder once copied it out (33 zero bytes).
+ZERO_IN_A_BLOCK = b"\x11" + b"\x00" * 16 + b"\x11" + b"\x00" * 16
+
+
 @given(st.binary(max_size=600))
+@example(ZERO_IN_A_BLOCK)
 def test_cobs_decoders_accept_and_refuse_what_the_cobs_package_does(enc):
     try:
         want = cobs_pkg.decode(enc)
     except cobs_pkg.DecodeError:
         want = "error"
     assert _decoded_or_error(wire.cobs_decode_py, enc) == want == _decoded_or_error(wire.cobs_decode, enc)
+
+
+@pytest.mark.parametrize("enc", [ZERO_IN_A_BLOCK, b"\x02\x00", b"\x03\x11\x00", b"\x01\x02\x00\x01"])
+def test_a_zero_anywhere_in_a_frame_is_refused(enc):
+    with pytest.raises(ValueError, match="0x00 inside"):
+        wire.cobs_decode_py(enc)
+    with pytest.raises(ValueError):
+        wire.cobs_decode(enc)
+    dec = wire.FrameDecoder(wire.TO_EMULATOR)
+    assert dec.decode_frame(enc) is None and dec.stats["framing_errors"] == 1
+
+
+def test_the_truth_layout_is_period_then_six_float64_in_field_order():
+    tr = (1.5, 0.015, -0.25, 0.125, 3.0, -2.0)
+    body = wire.cobs_decode(wire.encode_truth(7, 42, tr)[:-1])
+    assert body[:-4] == struct.pack("<BBHI6d", wire.VERSION, wire.TRUTH, 7, 42, *tr)
+    msg = wire.FrameDecoder().feed(wire.encode_truth(7, 42, tr))[0]
+    assert msg == TruthMsg(7, 42, *tr) and tuple(msg.truth) == tr
+    assert msg.truth._fields == ("t", "h", "h_dot", "delta_true", "u_applied", "d") == TruthMsg._fields[2:]
+
+
+def test_one_code_width_for_ai_and_ao():
+    from maglev.hil import card
+    assert wire.MAXDATA == card.AI_MAXDATA == card.AO_MAXDATA
 
 
 @pytest.mark.parametrize("codec", CODECS)
