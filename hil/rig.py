@@ -15,7 +15,7 @@ import numpy as np
 
 from . import checks
 from .card import (AI_CHANNELS, AI_RANGES, AO_CHANNELS, AO_MAXDATA, AO_RANGES, check_channel, check_code,
-                   from_phys, to_phys)
+                   check_range, from_phys, to_phys)
 from .checks import real
 from .disturbance import DISTURBANCE_ONSET_S, disturbance
 from .params import PlantParams, SensorParams
@@ -23,6 +23,16 @@ from .plant import MaglevPlant
 from .truth import Truth
 
 _NOISE_BLOCK = 4096  # noise drawn this many at a time, so a period costs no numpy call
+
+
+def _range(table, index, what: str):
+    """(lo, hi) of a range index, at the cost of one lookup when the index is good (the per-period path)."""
+    try:
+        if index >= 0:
+            return table[index]
+    except (IndexError, TypeError):
+        pass
+    return table[check_range(index, table, what)]   # raises, naming the valid indexes
 
 
 class MaglevRig:
@@ -93,12 +103,7 @@ class MaglevRig:
 
     def write_ao_code(self, channel: int, code: int, range_index: int) -> None:
         """DAC code -> volts like the PCI-1711 (0..5 V or 0..10 V); the coil channel then steps."""
-        try:
-            lo, hi = AO_RANGES[range_index]
-        except (IndexError, TypeError):
-            lo = None
-        if lo is None or range_index < 0:
-            raise ValueError(f"AO range index must be 0 (0..5 V) or 1 (0..10 V), got {range_index!r}")
+        lo, hi = _range(AO_RANGES, range_index, "AO")
         if code.__class__ is not int or not 0 <= code <= AO_MAXDATA:
             code = check_code(code, AO_MAXDATA, "AO")
         volts = to_phys(code, lo, hi, AO_MAXDATA)
@@ -110,12 +115,7 @@ class MaglevRig:
 
     def read_ai_code(self, channel: int, range_index: int) -> int:
         """The held sample of `channel` through the 12-bit ADC at `range_index` (0..4 = +-10..+-0.625 V)."""
-        try:
-            lo, hi = AI_RANGES[range_index]
-        except (IndexError, TypeError):
-            lo = None
-        if lo is None or range_index < 0:
-            raise ValueError(f"AI range index must be an integer 0..4, got {range_index!r}")
+        lo, hi = _range(AI_RANGES, range_index, "AI")
         if channel == self.ai_channel and channel.__class__ is int:
             v = self.sensor_volts
         else:

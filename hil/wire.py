@@ -8,8 +8,9 @@ Messages (same set on serial and CAN; ints travel exactly, floats as IEEE float6
     Sample   emulator -> controller  lockstep: period index k (t = k*dt); realtime: the tag of the
                                      conversion it answers; then the 12-bit AI codes of the channels
                                      the controller asked for, each with its range index
-    Truth    emulator -> controller  t, h, h_dot, delta_true, u_applied, d of the same period (for the
-                                     experiment's logger only: beside the data path)
+    Truth    emulator -> controller  the truth record of the same period (maglev.hil.truth: t, h, h_dot,
+                                     delta_true, u_applied, d), for the experiment's logger only: beside
+                                     the data path
     Status   emulator -> controller  flags (watchdog tripped, sensor frozen, ...), coil volts, counters
 
 Serial framing: each frame is COBS([version, type, seq(u16), payload, crc32]) followed by one 0x00,

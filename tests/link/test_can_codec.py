@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from maglev.hil import can_codec
+from maglev.hil import can_load
 from maglev.hil import emulator
 from maglev.hil import wire
 from maglev.hil.can_codec import CanDecoder, CanEncoder
@@ -394,19 +395,19 @@ def test_fuzz_10000_slcan_lines_into_the_emulator_decoders(seed):
 
 def test_frame_bits_are_the_classic_can_bounds():
     # 8 data bytes: 111 bits unstuffed and 135 at worst (Davis et al. 2007); 0 bytes: 47 and 55.
-    assert (can_codec.frame_bits(8, stuffing=False), can_codec.frame_bits(8)) == (111, 135)
-    assert (can_codec.frame_bits(0, stuffing=False), can_codec.frame_bits(0)) == (47, 55)
+    assert (can_load.frame_bits(8, stuffing=False), can_load.frame_bits(8)) == (111, 135)
+    assert (can_load.frame_bits(0, stuffing=False), can_load.frame_bits(0)) == (47, 55)
 
 
 def test_bus_load_counts_the_dbc_frames_of_a_period():
     for mode in ("lockstep", "realtime"):
-        off, on = can_codec.bus_load(mode, False), can_codec.bus_load(mode, True)
+        off, on = can_load.bus_load(mode, False), can_load.bus_load(mode, True)
         assert on["frames"] - off["frames"] == 6
-        assert on["bits_worst"] - off["bits_worst"] == pytest.approx(6 * can_codec.frame_bits(8))
+        assert on["bits_worst"] - off["bits_worst"] == pytest.approx(6 * can_load.frame_bits(8))
         assert off["bits_nominal"] < off["bits_worst"]
-    assert can_codec.bus_load("realtime", False)["frames"] - can_codec.bus_load("lockstep", False)["frames"] == 1
+    assert can_load.bus_load("realtime", False)["frames"] - can_load.bus_load("lockstep", False)["frames"] == 1
     # What docs/protocol.md concludes from it: at 1 kHz truth cannot ride a 1 Mbit/s bus, the control
     # path alone fits with room.
-    assert can_codec.bus_load("realtime", True)["load_worst"] > 1.0
-    assert can_codec.bus_load("lockstep", True)["load_worst"] > 1.0
-    assert can_codec.bus_load("realtime", False)["load_worst"] < 0.5
+    assert can_load.bus_load("realtime", True)["load_worst"] > 1.0
+    assert can_load.bus_load("lockstep", True)["load_worst"] > 1.0
+    assert can_load.bus_load("realtime", False)["load_worst"] < 0.5
