@@ -46,7 +46,8 @@ from __future__ import annotations
 import abc
 import time
 
-from maglev.hil import wire
+from maglev.hil import checks, wire
+from maglev.hil.disturbance import check_case
 from maglev.hil.wire import Sample, Status, TruthMsg
 
 from .base import DAQ
@@ -138,10 +139,13 @@ class LinkDAQ(DAQ):
                 continue
             if not (isinstance(v, (int, float)) and 0.0 < v < float("inf")):
                 raise DaqValueError(f"{self.url}: {name} must be a positive number of seconds, got {v!r}")
-        if seed is not None and (not isinstance(seed, int) or seed < 0):
-            raise DaqValueError(f"{self.url}: seed must be a non-negative integer, got {seed!r}")
-        if case is not None and case not in (0, 1, 2):
-            raise DaqValueError(f"{self.url}: case must be 0, 1 or 2, got {case!r}")
+        if seed is not None:
+            checks.seed(self.url, seed, error=DaqValueError)
+        if case is not None:
+            try:
+                check_case(case)
+            except ValueError as exc:
+                raise DaqValueError(f"{self.url}: {exc}") from None
         self._timeout_given = timeout
         self.timeout = float(timeout) if timeout is not None else LOCKSTEP_TIMEOUT
         self.open_timeout = float(open_timeout)

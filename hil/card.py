@@ -9,9 +9,8 @@ The conversions are comedilib's range conversions (lib/range.c):
 * ``from_phys(v) = clamp(floor((v - lo)/(hi - lo)*maxdata + 0.5), 0, maxdata)``: rounded half up,
   not half-even as Python's round() (or comedi_from_physical's nearbyint) would;
 * ``to_phys(code) = lo + code*(hi - lo)/maxdata``. comedilib computes (code/maxdata)*(hi - lo) + lo,
-  which can differ in the last bit; this order is the one the drivers have always used, and every
-  recorded run (lockstep identity, experiment outputs) rests on it. Both give lo and hi exactly at
-  codes 0 and maxdata.
+  which can differ in the last bit; this order is the one the drivers have always used (on a real
+  card too). Both give lo and hi exactly at codes 0 and maxdata.
 """
 from __future__ import annotations
 

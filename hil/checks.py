@@ -32,10 +32,10 @@ def integer(owner: str, name: str, value, condition: str, ok, error=ValueError) 
     return n
 
 
-def seed(owner: str, value, name: str = "seed") -> int:
+def seed(owner: str, value, name: str = "seed", error=ValueError) -> int:
     """A seed of a random stream: a non-negative integer."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
-        raise ValueError(f"{owner}: {name} must be a non-negative integer, got {value!r}")
+        raise error(f"{owner}: {name} must be a non-negative integer, got {value!r}")
     return int(value)
 
 

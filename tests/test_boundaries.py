@@ -23,8 +23,8 @@ ALLOWED = {
     # the card, the rig file's parameter classes and their checks, the emulated rig for sim://, the
     # links' codecs and bus
     "maglev.drivers": ("maglev.drivers", "maglev.hil.card", "maglev.hil.checks", "maglev.hil.params",
-                       "maglev.hil.rig", "maglev.hil.jitter", "maglev.hil.wire", "maglev.hil.can_codec",
-                       "maglev.hil.can_bus", "maglev.hil.slcan"),
+                       "maglev.hil.disturbance", "maglev.hil.rig", "maglev.hil.jitter", "maglev.hil.wire",
+                       "maglev.hil.can_codec", "maglev.hil.can_bus", "maglev.hil.slcan"),
 }
 CLI = "maglev.cli"
 # Developer tools in tools/ that the wheel leaves out.
