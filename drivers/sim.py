@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 
+from maglev.hil import card
 from maglev.hil.jitter import JitteredRig
 from maglev.hil.params import PlantParams, SensorParams
 from maglev.hil.rig import MaglevRig
@@ -58,9 +59,9 @@ class SimDAQ(DAQ):
         board = PCI1711
         if not isinstance(sensor, SensorParams):
             raise DaqValueError(f"{url}: sensor must be a maglev.hil.params.SensorParams, got {type(sensor).__name__}")
-        if sensor.ai_bits != 12:
+        if sensor.ai_bits != card.AI_BITS:
             ai = dataclasses.replace(board.ai, maxdata=(1 << sensor.ai_bits) - 1)
-            board = dataclasses.replace(board, name=f"PCI-1711 ({sensor.ai_bits}-bit AI)", ai=ai)
+            board = dataclasses.replace(board, name=f"{card.NAME} ({sensor.ai_bits}-bit AI)", ai=ai)
         super().__init__(board, **common)
         try:
             #: the emulated rig itself (plant, sensor, ADC/DAC models)
