@@ -12,7 +12,7 @@ unknown keys:
 Rig checks the safety window against the plant's stops: an edge far past a stop (the ball could
 never cross it) or beyond the other stop (the ball could never be inside) is refused.
 
-See tools/rigs/feedback-33-942.toml for a commented example.
+See tools/config/rigs/feedback-33-942.toml for a commented example.
 """
 from __future__ import annotations
 
@@ -34,13 +34,14 @@ from .errors import DaqValueError
 class RigFileError(DaqValueError):
     """A rig file or rig parameter that cannot be used (names the file, section and key)."""
 
+
 # How far past the plant's stops the safety window may reach, as a fraction of the travel between
 # them: the window is read through the sensor, so it needs room for noise and calibration error (the
 # default reaches 0.5 mm above the upper stop and 1.5 mm below the stand, so the ball resting on the
 # stand reads inside it), but an edge far past a stop can never be crossed and is no limit at all.
 WINDOW_SLACK = 0.1
 
-
+# The checks of the plant's and sensor's parameters, raising this module's error.
 _real = functools.partial(checks.real, error=RigFileError)
 
 
