@@ -7,7 +7,7 @@ import pytest
 
 from maglev.firmware.differentiator import (FilteredDifference, FirstOrderDifference, Levant, make_estimator,
                                         spec_of)
-from maglev.experiment import estimators
+from maglev.experiment import estimators, scan
 from maglev.cli import UsageError
 from maglev.cli import main as cli
 
@@ -113,7 +113,7 @@ def test_defaults_are_valid_canonical_specs_for_every_controller():
     assert set(estimators.DEFAULT_ESTIMATORS) == {"proposed", "nftsmc1", "nftsmc2"}
     for spec in estimators.DEFAULT_ESTIMATORS.values():
         assert estimators.canonical(spec) == spec
-    assert all(estimators.canonical(c) == c for c in estimators.CANDIDATES)
+    assert all(estimators.canonical(c) == c for c in scan.CANDIDATES)
 
 
 def test_selection_arithmetic_on_made_up_scores():
@@ -125,7 +125,7 @@ def test_selection_arithmetic_on_made_up_scores():
               "q": {"a": 9.0, "b": 3.0, "c": 4.0},
               "r": {"a": math.inf, "b": 5.0, "c": 6.0}}
     summary = {law: {c: {"score": v} for c, v in d.items()} for law, d in scores.items()}
-    per, common, crit = estimators.select(summary, cands)
+    per, common, crit = scan.select(summary, cands)
     assert per == {"p": "a", "q": "b", "r": "b"}
     assert crit["a"] == math.inf
     assert crit["b"] == pytest.approx((2.0 + 1.0 + 1.0) / 3)

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from maglev.firmware.period import LOG_COLUMNS, LOG_UNITS
+from maglev.config import load_gains
 from maglev.experiment import core as experiment
 from maglev.cli import main as cli
 
@@ -116,7 +117,7 @@ def test_bad_arguments_give_one_line_and_nonzero_exit(tmp_path, capsys, args, ne
 def test_gain_file_overrides_and_refusals(tmp_path):
     good = tmp_path / "g.toml"
     good.write_text("[proposed]\nalpha2 = 40.0\n[nftsmc1]\nLambda = 30.0\n")
-    g = experiment.load_gains(good)
+    g = load_gains(good)
     assert g["proposed"].alpha2 == 40.0 and g["proposed"].beta2 == 10.0 and g["nftsmc1"].Lambda == 30.0
     for text, needle in (("[pid]\nkp = 1\n", r"unknown table\(s\) pid"),
                          ("[proposed]\nalpha22 = 1.0\n", "alpha22"),
@@ -124,7 +125,7 @@ def test_gain_file_overrides_and_refusals(tmp_path):
         bad = tmp_path / "bad.toml"
         bad.write_text(text)
         with pytest.raises(ValueError, match=needle):
-            experiment.load_gains(bad)
+            load_gains(bad)
 
 
 def test_ctrl_c_mid_run_keeps_the_log_and_leaves_the_coil_at_zero(tmp_path, monkeypatch):

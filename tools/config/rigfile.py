@@ -1,17 +1,21 @@
-"""Rig files for the command line: ``--rig FILE`` or the name of a rig bundled in tools/rigs/.
+"""Rig files: ``--rig FILE`` or the name of a rig bundled in tools/config/rigs/ (package data).
 
 The format and the parameter classes live in maglev.drivers.rig (so that ``sim://maglev?rig=PATH`` can read
-a rig file without importing tools); this module adds the lookup the command line offers.
+a rig file without importing the tools); this module adds the lookup by name, and the rig a Python
+caller gives (a path, a name or a loaded Rig).
 """
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 
 from maglev.drivers.rig import Calibration, Rig, RigFileError, RigMap, SafetyLimits, read_rig
 
+from .gains import not_utf8
+
 __all__ = ["RIGS_DIR", "Rig", "RigMap", "Calibration", "SafetyLimits", "RigFileError", "bundled_rigs",
-           "load_rig"]
+           "load_rig", "rig_of"]
 
 #: example rig files shipped with the project
 RIGS_DIR = Path(__file__).resolve().parent / "rigs"
@@ -25,7 +29,7 @@ def load_rig(path: str | Path | None = None) -> Rig:
     """The rig a file describes; None gives the built-in defaults (maglev.drivers.rig, maglev.hil.maglev).
 
     A name without a directory or suffix that is not an existing file names a bundled rig
-    (``feedback-33-942`` -> tools/rigs/feedback-33-942.toml).
+    (``feedback-33-942`` -> tools/config/rigs/feedback-33-942.toml).
     """
     if path is None:
         return Rig()
@@ -39,6 +43,8 @@ def load_rig(path: str | Path | None = None) -> Rig:
                                + ", ".join(bundled_rigs()))
     try:
         return read_rig(p)
+    except UnicodeDecodeError as exc:
+        raise RigFileError(not_utf8(f"rig file {p}", exc)) from None
     except RigFileError as exc:
         # The section already names the table ([daq]); the parameter class behind it means nothing
         # to whoever edits the file.
@@ -46,3 +52,13 @@ def load_rig(path: str | Path | None = None) -> Rig:
 
 
 _SECTION_CLASS = re.compile(r"\b(?:PlantParams|SensorParams|RigMap|Calibration|SafetyLimits)(?:\.|: )")
+
+
+def rig_of(value) -> Rig:
+    """The rig ``value`` gives: None (the built-in defaults), a file's path or a bundled rig's name
+    (load_rig), or a Rig."""
+    if isinstance(value, Rig):
+        return value
+    if value is None or isinstance(value, (str, os.PathLike)):
+        return load_rig(value)
+    raise RigFileError(f"rig = {value!r}: give a rig file's path, a bundled rig's name, a Rig or None")

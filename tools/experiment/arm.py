@@ -1,4 +1,4 @@
-"""``maglev robot``: the paper's 3-DOF manipulator simulation (Section IV.A, Figs 3-9).
+"""The paper's 3-DOF manipulator simulation (Section IV.A, Figs 3-9).
 
 The end effector tracks the Cartesian path (37); the analytic inverse kinematics (elbow-up branch)
 turns it into joint references. Each controller (proposed (24)-(26), NFTSMC1 (38), NFTSMC2 (39), gains
@@ -10,25 +10,22 @@ The arm starts at rest, offset from the reference by --offset rad on every joint
 drawn uniformly in +-offset when --seed is given), so that the figures show the reaching phase as the
 paper's do. Scoring windows start at 1 s (or at half the run when it is shorter than 2 s).
 
-Outputs in --out: ``log_<law>.csv``, metrics.json, Figs 3-9 in each --format and, with --format mat,
-robot.mat. The arm's dynamics come from pinocchio, the ``[robot]`` extra: this module imports it
-(through maglev.hil.arm) only when a simulation runs, and ``maglev robot`` without it is refused at once
-with the command that installs it.
+Outputs (write_outputs): ``log_<law>.csv``, metrics.json, Figs 3-9 in each format and robot.mat. The
+arm's dynamics come from pinocchio, the ``[robot]`` extra: this module imports it (through
+maglev.hil.arm) only when a simulation runs, and ``maglev robot`` without it is refused at once with
+the command that installs it.
 """
 from __future__ import annotations
 
 import csv
 import json
-import math
 import os
 import time
 
 import numpy as np
 
-from maglev.errors import UsageError, require
-from maglev.options import dt_s, duration_s, seed
-from maglev.outputs.files import (REMOVE, atomic_open, atomic_write_text, check_log_fits, chosen_formats, deferred_interrupt,
-                           format_option, prepare_out_dir, software_provenance)
+from maglev.errors import require
+from maglev.outputs.files import atomic_open, atomic_write_text, check_log_fits, deferred_interrupt, software_provenance
 
 LAWS = ("proposed", "nftsmc1", "nftsmc2")
 LABELS = {"proposed": "Proposed", "nftsmc1": "NFTSMC1 (38)", "nftsmc2": "NFTSMC2 (39)"}
@@ -42,26 +39,6 @@ COLUMNS = (["t [s]"] + [f"q{i} [rad]" for i in (1, 2, 3)] + [f"qd{i} [rad/s]" fo
            + [f"e_{a} [m]" for a in ("x", "y", "z")] + [f"tau{i} [N m]" for i in (1, 2, 3)]
            + [f"delta_true{i} [rad/s^2]" for i in (1, 2, 3)] + [f"delta_hat{i} [rad/s^2]" for i in (1, 2, 3)]
            + [f"delta_star{i} [rad/s^3]" for i in (1, 2, 3)] + [f"s{i} [rad/s]" for i in (1, 2, 3)])
-
-
-def add_arguments(parser) -> None:
-    parser.add_argument("--out", required=True, metavar="DIR",
-                        help="output folder (created if missing; an earlier run's outputs in it are replaced)")
-    parser.add_argument("--duration", type=duration_s, default=20.0, metavar="S", help="run length, s (default 20)")
-    parser.add_argument("--dt", type=dt_s, default=1e-3, metavar="S",
-                        help="control period = plant step, s (default 0.001)")
-    parser.add_argument("--substeps", type=int, default=1, metavar="N",
-                        help="RK4 steps of the plant per control period (default 1)")
-    parser.add_argument("--controller", choices=LAWS + ("all",), default="all",
-                        help="which law to run (default all)")
-    parser.add_argument("--offset", type=float, default=0.05, metavar="RAD",
-                        help="initial joint offset from the reference, rad (default 0.05)")
-    parser.add_argument("--seed", type=seed, default=None,
-                        help="draw the initial offsets uniformly in +-offset from this seed "
-                             "(default: fixed offsets +offset, -offset, +offset)")
-    parser.add_argument("--format", type=format_option(), metavar="FMT[,FMT]",
-                        help="png, svg, pdf (figures) and mat (robot.mat), comma-separated (default png)")
-    parser.add_argument("--no-figures", action="store_true", help="write metrics and logs only")
 
 
 def _make_controller(law: str, dt: float):
@@ -167,43 +144,10 @@ def write_csv(path: str, log: dict) -> None:
         np.savetxt(f, _table(log), fmt="%.17g", delimiter=",")   # reads back to the same doubles
 
 
-def _fmt(v, scale=1.0, digits=3):
-    return "-" if v is None else f"{v * scale:.{digits}f}"
-
-
-def table(result: dict) -> str:
-    laws = list(result["controllers"])
-    rows = []
-    for a in ("x", "y", "z"):
-        rows.append((f"RMS error {a} [um]", [_fmt(result["controllers"][k]["rms_error_m"][a], 1e6, 4) for k in laws]))
-    for a in ("x", "y", "z"):
-        rows.append((f"max error {a} [um]", [_fmt(result["controllers"][k]["max_error_m"][a], 1e6, 3) for k in laws]))
-    rows.append(("convergence (<1 mm) [s]", [_fmt(result["controllers"][k]["convergence_time_s"]) for k in laws]))
-    rows.append(("chattering [N m/s]", [_fmt(result["controllers"][k]["chattering_nm_per_s"], 1, 1) for k in laws]))
-    for j in (1, 2, 3):
-        rows.append((f"observer RMS j{j} [rad/s^2]",
-                     [_fmt((result["controllers"][k]["observer_rms"] or {}).get(f"joint{j}")) for k in laws]))
-    w0 = max(len(r[0]) for r in rows)
-    head = " " * w0 + "".join(f"{LABELS[k]:>16}" for k in laws)
-    return "\n".join([head] + [f"{name:<{w0}}" + "".join(f"{v:>16}" for v in vals) for name, vals in rows])
-
-
 # Doubles held per simulated step while the last law runs: its rows as Python lists (about 90), their
 # array (21), the reference and its lists (about 70), and the finished logs of every law (40 each).
 _DOUBLES_PER_STEP = 190
 _DOUBLES_PER_STEP_PER_LAW = 40
-
-
-def _check_args(args):
-    if not (math.isfinite(args.dt) and 0.0 < args.dt <= 0.01):
-        raise UsageError(f"--dt must be in (0, 0.01] s, got {args.dt!r}")
-    n = round(args.duration / args.dt)
-    if n < 2 or abs(n * args.dt - args.duration) > 1e-9 * max(1.0, args.duration):
-        raise UsageError(f"--duration ({args.duration!r} s) must be a whole number (>= 2) of --dt ({args.dt!r} s)")
-    if args.substeps < 1:
-        raise UsageError(f"--substeps must be >= 1, got {args.substeps!r}")
-    if not (math.isfinite(args.offset) and abs(args.offset) <= 0.5):
-        raise UsageError(f"--offset must be within +-0.5 rad, got {args.offset!r}")
 
 
 def write_mat(path, logs: dict, result: dict) -> None:
@@ -214,55 +158,62 @@ def write_mat(path, logs: dict, result: dict) -> None:
     write(path, {law: dict(zip(COLUMNS, _table(log).T)) for law, log in logs.items()}, result)
 
 
-def main(args) -> int:
-    pinocchio = require("pinocchio", "the arm simulation")
-    from maglev.hil.arm import ArmModel, ArmParams
+def pinocchio():
+    """The pinocchio module (the [robot] extra), or the UsageError that says how to install it."""
+    return require("pinocchio", "the arm simulation")
 
-    _check_args(args)
-    figure_formats, mat = chosen_formats(args.format, args.no_figures)
-    laws = LAWS if args.controller == "all" else (args.controller,)
-    n = int(round(args.duration / args.dt))
-    what = f"--duration {args.duration:g} s at --dt {args.dt:g} s"
-    check_log_fits(n + 1, _DOUBLES_PER_STEP + _DOUBLES_PER_STEP_PER_LAW * len(laws), what)
+
+def check_size(n_steps: int, laws, mat: bool, what: str) -> None:
+    """Refuse (UsageError) a run whose logs would not fit in memory; ``what`` names the options."""
+    check_log_fits(n_steps + 1, _DOUBLES_PER_STEP + _DOUBLES_PER_STEP_PER_LAW * len(laws), what)
     if mat:
         from maglev.outputs.matfile import check_fits
-        check_fits(n + 1, len(COLUMNS), what)
-    prepare_out_dir(args.out, replace=REMOVE, who="maglev robot")
+        check_fits(n_steps + 1, len(COLUMNS), what)
+
+
+def run(laws, dt: float, duration: float, substeps: int = 1, offset: float = 0.05, seed: int | None = None,
+        progress=None):
+    """Simulate each law from the same initial offset; returns (the metrics.json object, {law: log}).
+    ``progress(law, n_steps, wall_s)`` is called as each law's run ends."""
+    module = pinocchio()
+    from maglev.hil.arm import ArmModel, ArmParams
+
+    n = int(round(duration / dt))
     params = ArmParams()
     model = ArmModel(params)
-    ref = reference(n, args.dt, params)
-    offset = initial_offset(args.offset, args.seed)
+    ref = reference(n, dt, params)
+    q_offset = initial_offset(offset, seed)
     qr = ref[2]
     result = {
-        "dt_s": args.dt, "duration_s": args.duration, "substeps": args.substeps,
-        "integrator": "RK4, torque held over dt", "elbow": "up", "seed": args.seed,
-        "initial_offset_rad": offset.tolist(), "initial_velocity_rad_s": [0.0, 0.0, 0.0],
-        "window_start_s": window_start(args.duration), "convergence_threshold_m": CONVERGED_M,
+        "dt_s": dt, "duration_s": duration, "substeps": substeps,
+        "integrator": "RK4, torque held over dt", "elbow": "up", "seed": seed,
+        "initial_offset_rad": q_offset.tolist(), "initial_velocity_rad_s": [0.0, 0.0, 0.0],
+        "window_start_s": window_start(duration), "convergence_threshold_m": CONVERGED_M,
         "reference": {"min_abs_sin_q3": float(np.min(np.abs(np.sin(qr[:, 2])))),
                       "min_radius_m": float(np.min(np.hypot(ref[1][:, 0], ref[1][:, 1])))},
         "controllers": {},
-        "provenance": {"seed": args.seed, **software_provenance(),
-                       "pinocchio": pinocchio.__version__},
+        "provenance": {"seed": seed, **software_provenance(), "pinocchio": module.__version__},
     }
     logs = {}
-    t_start = time.perf_counter()
     for law in laws:
         t0 = time.perf_counter()
-        log = simulate(law, args.dt, args.duration, offset, args.substeps, params, model, ref)
+        log = simulate(law, dt, duration, q_offset, substeps, params, model, ref)
         logs[law] = log
-        result["controllers"][law] = metrics(log, law, args.duration)
-        print(f"{law}: {n} steps in {time.perf_counter() - t0:.2f} s wall")
-    # Ctrl-C from here on waits for the files: each is whole or absent, never cut
+        result["controllers"][law] = metrics(log, law, duration)
+        if progress is not None:
+            progress(law, n, time.perf_counter() - t0)
+    return result, logs
+
+
+def write_outputs(out, logs: dict, result: dict, formats=("png",), mat=False) -> None:
+    """log_<law>.csv, robot.mat (``mat``), metrics.json and Figs 3-9 in each of ``formats``, in
+    ``out``; Ctrl-C meanwhile waits for the files (each is whole or absent, never cut)."""
     with deferred_interrupt(who="maglev robot"):
         for law, log in logs.items():
-            write_csv(os.path.join(args.out, f"log_{law}.csv"), log)
+            write_csv(os.path.join(out, f"log_{law}.csv"), log)
         if mat:
-            write_mat(os.path.join(args.out, "robot.mat"), logs, result)
-        atomic_write_text(os.path.join(args.out, "metrics.json"), json.dumps(result, indent=2) + "\n")
-        if figure_formats:
+            write_mat(os.path.join(out, "robot.mat"), logs, result)
+        atomic_write_text(os.path.join(out, "metrics.json"), json.dumps(result, indent=2) + "\n")
+        if formats:
             from maglev.outputs.figures import plot_robot
-            plot_robot(args.out, logs, figure_formats, window_start=window_start(args.duration))
-    print(table(result))
-    what = ", ".join(["logs", "metrics"] + (["robot.mat"] if mat else []) + (["figures"] if figure_formats else []))
-    print(f"total {time.perf_counter() - t_start:.2f} s wall; wrote {what} to {args.out}")
-    return 0
+            plot_robot(out, logs, formats, window_start=window_start(result["duration_s"]))

@@ -1,11 +1,11 @@
-"""``maglev experiment``: the paper's two-stage maglev experiments (Section IV.B) on any lockstep DAQ.
+"""The paper's two-stage maglev experiments (Section IV.B) on any lockstep DAQ: the code of
+``maglev experiment`` and of maglev.run_experiment (maglev.api).
 
 Stage 1 (t < 20 s): no external disturbance; stage 2 (t >= 20 s): eq (42) (case 1) or eq (44)
 (case 2), applied by the emulated rig. Each controller runs from the same initial state (ball on the
 stand, 26 mm) on a freshly opened DAQ with the same seed, through the same ControlPeriod the
-real-time executive uses. Outputs in --out: metrics.json (docs/outputs.md), one CSV log per
-controller, the figures of Figs 12-16 in each --format, experiment.mat with --format mat, and the
-metrics table on stdout.
+real-time executive uses. Outputs, when asked for: metrics.json (docs/outputs.md), one CSV log per
+controller, the figures of Figs 12-16 in each format, and experiment.mat.
 """
 from __future__ import annotations
 
@@ -17,41 +17,44 @@ import numpy as np
 
 from maglev import drivers
 from maglev.firmware import control
-from maglev.firmware.differentiator import make_estimator, spec_of
+from maglev.firmware.differentiator import make_estimator
 from maglev.firmware.params import TABLE2, MaglevModel, make_maglev_controller
 from maglev.firmware.period import LOG_COLUMNS, ControlPeriod, LogRing, stuck_periods
 from maglev.firmware.reference import Reference
 from maglev.errors import UsageError, refused_before_run
-from maglev.options import daq_url, dt_s, duration_s, seed
-from maglev.config.gains import load_gains
-from maglev.outputs.files import (REMOVE, atomic_write_text, check_log_fits, chosen_formats, deferred_interrupt,
-                           format_option, prepare_out_dir, software_provenance, write_log_csv)
-from maglev.experiment.estimators import DEFAULT_ESTIMATORS, parse_estimator_option
-from maglev.experiment.metrics import METRICS, PROPOSED_METRICS, SETTLE_S, compute_metrics, onset, windows
+from maglev.outputs.files import (atomic_write_text, check_log_fits, deferred_interrupt, software_provenance,
+                                  write_log_csv)
+from maglev.experiment.estimators import DEFAULT_ESTIMATORS, estimators_for
+from maglev.experiment.metrics import SETTLE_S, compute_metrics, onset, windows
 from maglev.config.rigfile import load_rig
 
 ALL = control.LAWS
 PAPER_DURATION = 40.0
 
 
-def add_arguments(p):
-    p.add_argument("--case", type=int, choices=(1, 2), default=1, help="1: eqs (42)/(43); 2: eqs (44)/(45)")
-    p.add_argument("--controller", default="all", choices=ALL + ("all",))
-    p.add_argument("--daq", type=daq_url, default="sim://maglev", help="a lockstep DAQ URL (default sim://maglev)")
-    p.add_argument("--duration", type=duration_s, default=PAPER_DURATION, help="seconds per controller (default 40)")
-    p.add_argument("--dt", type=dt_s, default=1e-3, help="control period, s (default 0.001)")
-    p.add_argument("--seed", type=seed, default=0, help="sensor-noise seed (default 0)")
-    p.add_argument("--rig", help="rig TOML file or bundled rig name (tools/rigs/)")
-    p.add_argument("--gains", help="TOML file with [proposed] / [nftsmc1] / [nftsmc2] tables overriding Table 2")
-    p.add_argument("--observer-form", choices=("proof", "literal"), default="proof",
-                   help="observer sliding variable: proof form (default) or eq (12) as printed")
-    p.add_argument("--estimator", metavar="SPEC",
-                   help="velocity estimator: SPEC for all (svf:HZ, fo:MS ms, levant:L) or proposed=SPEC,nftsmc1=SPEC,...; "
-                        "default each controller's own, chosen by `maglev estimators scan`")
-    p.add_argument("--format", type=format_option(), metavar="FMT[,FMT]",
-                   help="png, svg, pdf (figures) and mat (experiment.mat), comma-separated (default png)")
-    p.add_argument("--no-figures", action="store_true", help="skip the figures")
-    p.add_argument("--out", required=True, help="output folder")
+def controllers_of(value) -> tuple:
+    """The controllers ``value`` names: "all" (every law, in control.LAWS order), one law's name, or
+    a sequence of names (run in that order)."""
+    laws = ALL if value == "all" else (value,) if isinstance(value, str) else tuple(value)
+    bad = [law for law in laws if law not in ALL]
+    if bad or not laws or len(set(laws)) != len(laws):
+        why = f"{bad[0]!r} is not one of" if bad else "give each at most once, from"
+        raise UsageError(f"controllers {value!r}: {why} {', '.join(ALL)} (or 'all')")
+    return laws
+
+
+def check_size(duration, dt, controllers, mat=False, names=("--duration", "--dt")):
+    """Refuse (UsageError), before anything runs, a run shorter than one period or whose logs would
+    not fit in memory; ``names`` are what the caller calls the duration and the period."""
+    n = int(round(duration / dt))
+    if n < 1:
+        raise UsageError(f"{names[0]} {duration:g} s is shorter than one period ({names[1]} {dt:g} s)")
+    what = f"{names[0]} {duration:g} s at {names[1]} {dt:g} s"
+    # every controller's log is kept for the figures, and the one running is copied once
+    check_log_fits(n * (len(controllers) + 1), len(LOG_COLUMNS), what)
+    if mat:
+        from maglev.outputs.matfile import check_fits
+        check_fits(n, len(LOG_COLUMNS), what)
 
 
 def run_controller(law, *, case=1, daq="sim://maglev", duration=PAPER_DURATION, dt=1e-3, seed=0, rig=None,
@@ -109,17 +112,38 @@ class RunAborted(RuntimeError):
     def __init__(self, law, t, log, cause):
         super().__init__(f"{law} stopped at t = {t:.3f} s: {type(cause).__name__}: {cause}")
         self.law, self.t, self.log, self.cause = law, t, log, cause
+        self.result = None   # an experiment's ExperimentResult up to the stop (run() sets it)
 
 
-def run_experiment(case=1, controllers=ALL, daq="sim://maglev", duration=PAPER_DURATION, dt=1e-3, seed=0,
-                   out=None, rig=None, figures=True, gains=None, observer_form=None, daq_kwargs=None,
-                   quiet=True, estimators=None, fmt="png", mat=False):
-    """Run the experiment for each controller; write the outputs to ``out`` (if given) and return the
-    metrics.json object. ``fmt``: the figure format or formats; ``mat``: write experiment.mat too."""
-    rig = load_rig(rig) if rig is None or isinstance(rig, (str, Path)) else rig
+class ExperimentResult:
+    """What an experiment gives: ``metrics`` (the metrics.json object) and ``logs`` ({law: (N, 10)
+    array of maglev.firmware.period.LOG_COLUMNS}); ``traces`` are the same logs by column."""
+
+    def __init__(self, metrics, logs):
+        self.metrics = metrics
+        self.logs = logs
+
+    @property
+    def traces(self):
+        """{law: {column: 1-D array}}, the columns of the CSV logs under their LOG_COLUMNS names."""
+        return {law: dict(zip(LOG_COLUMNS, np.asarray(log, dtype=float).reshape(-1, len(LOG_COLUMNS)).T))
+                for law, log in self.logs.items()}
+
+    def __repr__(self):
+        return f"<ExperimentResult case {self.metrics['case']}: {', '.join(self.logs)}>"
+
+
+def run(case=1, controllers=ALL, *, daq="sim://maglev", duration=PAPER_DURATION, dt=1e-3, seed=0, rig=None,
+        gains=None, observer_form=None, daq_kwargs=None, estimators=None, out=None, formats=("png",), mat=False,
+        progress=None):
+    """Run the experiment for each controller, from loaded inputs (a Rig or None, {law: gains} or None,
+    {law: spec} or None); write the outputs to ``out`` if given (figures in each of ``formats``,
+    experiment.mat with ``mat``) and return an ExperimentResult. ``progress(law, wall_s)`` is called as
+    each controller's run ends. A run that stops early raises RunAborted (its ``result`` holds what was
+    measured) once the outputs are written; Ctrl-C stays a KeyboardInterrupt."""
+    rig = rig if rig is not None else load_rig(None)
     gains = dict(TABLE2) if gains is None else gains
-    estimators = {law: spec_of(make_estimator((estimators or {}).get(law) or DEFAULT_ESTIMATORS[law], dt))
-                  for law in controllers}
+    estimators = estimators_for(controllers, estimators, dt)
     logs, ctrl_metrics = {}, {}
     aborted = None
     for law in controllers:
@@ -136,8 +160,8 @@ def run_experiment(case=1, controllers=ALL, daq="sim://maglev", duration=PAPER_D
             ctrl_metrics[law]["estimator"] = estimators[law]
         if aborted is not None:
             break
-        if not quiet:
-            print(f"  {law}: {duration:g} s simulated in {time.perf_counter() - t0:.2f} s", flush=True)
+        if progress is not None:
+            progress(law, time.perf_counter() - t0)
     metrics = metrics_document(case, dt, duration, daq, ctrl_metrics, seed=seed,
                                observer_form=observer_form or "proof",
                                provenance=provenance(rig, {law: gains[law] for law in controllers}, seed, estimators))
@@ -146,15 +170,28 @@ def run_experiment(case=1, controllers=ALL, daq="sim://maglev", duration=PAPER_D
                               "error": type(aborted.cause).__name__}
         metrics["events"].append({"t_s": aborted.t, "event": "abort", "controller": aborted.law,
                                   "detail": str(aborted.cause)})
+    result = ExperimentResult(metrics, logs)
     if out is not None:
         with deferred_interrupt(who="maglev experiment"):
-            write_outputs(out, logs, metrics, case, figures=figures and aborted is None, fmt=fmt, mat=mat)
+            write_outputs(out, logs, metrics, case, figures=bool(formats) and aborted is None, fmt=formats, mat=mat)
     if aborted is not None:
         # Outputs are on disk; now fail as the cause did (Ctrl-C stays Ctrl-C for the CLI's exit 130).
         if isinstance(aborted.cause, KeyboardInterrupt):
             raise aborted.cause
+        aborted.result = result
         raise aborted
-    return metrics
+    return result
+
+
+def run_experiment(case=1, controllers=ALL, daq="sim://maglev", duration=PAPER_DURATION, dt=1e-3, seed=0,
+                   out=None, rig=None, figures=True, gains=None, observer_form=None, daq_kwargs=None,
+                   estimators=None, fmt="png", mat=False):
+    """run() under the keyword names the package's own callers use (the sweep's points, the jitter
+    sweep), returning the metrics.json object only; the public form is maglev.run_experiment."""
+    rig = load_rig(rig) if rig is None or isinstance(rig, (str, Path)) else rig
+    return run(case, controllers, daq=daq, duration=duration, dt=dt, seed=seed, rig=rig, gains=gains,
+               observer_form=observer_form, daq_kwargs=daq_kwargs, estimators=estimators, out=out,
+               formats=fmt if figures else (), mat=mat).metrics
 
 
 def metrics_document(case, dt, duration, daq, controllers, events=(), **extra):
@@ -208,49 +245,3 @@ def stage2_note(metrics):
     td = metrics["disturbance_onset_s"]
     when = "the case has no disturbance" if td is None else f"stage 2 starts at {td + SETTLE_S:g} s"
     return f"no stage 2: {when} and this run lasted {metrics['duration_s']:g} s; its stage-2 metrics are null"
-
-
-def format_table(metrics):
-    laws = list(metrics["controllers"])
-    rows = [(m.label, m.get) for m in METRICS + PROPOSED_METRICS]
-
-    def fmt(x):
-        return "-" if x is None else (f"{x:.3g}" if abs(x) >= 1e-3 or x == 0 else f"{x:.3e}")
-
-    width = max(len(r[0]) for r in rows)
-    lines = [f"case {metrics['case']}, {metrics['duration_s']:g} s at dt = {metrics['dt_s']:g} s on {metrics['daq']}",
-             " " * width + "".join(f"{law:>13}" for law in laws)]
-    for name, get in rows:
-        lines.append(f"{name:<{width}}" + "".join(f"{fmt(get(metrics['controllers'][law])):>13}" for law in laws))
-    return "\n".join(lines)
-
-
-def main(args):
-    controllers = ALL if args.controller == "all" else (args.controller,)
-    rig = load_rig(args.rig)
-    gains = load_gains(args.gains)
-    estimators = parse_estimator_option(args.estimator, controllers) if args.estimator else None
-    figure_formats, mat = chosen_formats(args.format, args.no_figures)
-    n = int(round(args.duration / args.dt))
-    if n < 1:
-        raise UsageError(f"--duration {args.duration:g} s is shorter than one period (--dt {args.dt:g} s)")
-    what = f"--duration {args.duration:g} s at --dt {args.dt:g} s"
-    # every controller's log is kept for the figures, and the one running is copied once
-    check_log_fits(n * (len(controllers) + 1), len(LOG_COLUMNS), what)
-    if mat:
-        from maglev.outputs.matfile import check_fits
-        check_fits(n, len(LOG_COLUMNS), what)
-    prepare_out_dir(args.out, replace=REMOVE, who="maglev experiment")
-    print(f"maglev experiment: case {args.case}, {', '.join(controllers)} on {args.daq}", flush=True)
-    t0 = time.perf_counter()
-    metrics = run_experiment(case=args.case, controllers=controllers, daq=args.daq, duration=args.duration,
-                             dt=args.dt, seed=args.seed, out=args.out, rig=rig, figures=bool(figure_formats),
-                             gains=gains, observer_form=args.observer_form, quiet=False, estimators=estimators,
-                             fmt=figure_formats, mat=mat)
-    print(format_table(metrics))
-    note = stage2_note(metrics)
-    if note:
-        print(note)
-    what = ", ".join(["logs"] + (["experiment.mat"] if mat else []) + (["figures"] if figure_formats else []))
-    print(f"wrote {Path(args.out) / 'metrics.json'}, {what} in {time.perf_counter() - t0:.1f} s")
-    return 0
