@@ -23,6 +23,8 @@ _HOMES = {
     "load_rig": "maglev.config",
     "load_gains": "maglev.config",
     "UsageError": "maglev.errors",
+    "RigFileError": "maglev.drivers.rig",
+    "GainError": "maglev.firmware.params",
 }
 
 __all__ = list(_HOMES)

@@ -44,7 +44,8 @@ def test_every_name_of_all_resolves_and_sweep_stays_callable():
     from maglev.experiment.core import RunAborted
     assert set(maglev.__all__) <= set(dir(maglev))
     assert maglev.open_daq is open_daq and maglev.DaqError is DaqError and maglev.RunAborted is RunAborted
-    assert issubclass(maglev.UsageError, ValueError)
+    assert maglev.RigFileError is RigFileError and maglev.GainError is GainError
+    assert all(issubclass(e, ValueError) for e in (maglev.UsageError, maglev.RigFileError, maglev.GainError))
     assert callable(maglev.sweep)
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         maglev.nope  # noqa: B018
