@@ -26,7 +26,7 @@ from maglev.outputs.files import (atomic_write_text, check_log_fits, deferred_in
                                   write_log_csv)
 from maglev.experiment.estimators import DEFAULT_ESTIMATORS, estimators_for
 from maglev.experiment.metrics import SETTLE_S, compute_metrics, onset, windows
-from maglev.config.rigfile import load_rig
+from maglev.config.rigfile import load_rig, rig_of
 
 ALL = control.LAWS
 PAPER_DURATION = 40.0
@@ -126,8 +126,7 @@ class ExperimentResult:
     @property
     def traces(self):
         """{law: {column: 1-D array}}, the columns of the CSV logs under their LOG_COLUMNS names."""
-        return {law: dict(zip(LOG_COLUMNS, np.asarray(log, dtype=float).reshape(-1, len(LOG_COLUMNS)).T))
-                for law, log in self.logs.items()}
+        return {law: dict(zip(LOG_COLUMNS, log.T)) for law, log in self.logs.items()}
 
     def __repr__(self):
         return f"<ExperimentResult case {self.metrics['case']}: {', '.join(self.logs)}>"
@@ -188,8 +187,7 @@ def run_experiment(case=1, controllers=ALL, daq="sim://maglev", duration=PAPER_D
                    estimators=None, fmt="png", mat=False):
     """run() under the keyword names the package's own callers use (the sweep's points, the jitter
     sweep), returning the metrics.json object only; the public form is maglev.run_experiment."""
-    rig = load_rig(rig) if rig is None or isinstance(rig, (str, Path)) else rig
-    return run(case, controllers, daq=daq, duration=duration, dt=dt, seed=seed, rig=rig, gains=gains,
+    return run(case, controllers, daq=daq, duration=duration, dt=dt, seed=seed, rig=rig_of(rig), gains=gains,
                observer_form=observer_form, daq_kwargs=daq_kwargs, estimators=estimators, out=out,
                formats=fmt if figures else (), mat=mat).metrics
 
