@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from maglev.firmware.executive import realtime_setup
+from maglev.realtime.rtsetup import realtime_setup
 from maglev.firmware.period import LOG_COLUMNS
 from maglev import cli
 from maglev.realtime.session import Session

@@ -15,8 +15,8 @@ from maglev.hil import emulator
 from maglev.hil import links
 from maglev.hil.faults import Faults
 from maglev.hil.maglev import MaglevRig
+from maglev.realtime.emulator_process import EmulatorProcess
 
-REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(Path(__file__).parent))   # lockstep.py, the tests' shared drive pattern
 
 
@@ -69,19 +69,13 @@ def served():
         t.stop()
 
 
-class Served:
-    """`python -m maglev hil serve ...` as a subprocess; .url from its first stdout line."""
+class Served(EmulatorProcess):
+    """`python -m maglev hil serve ...` as a subprocess (the shared helper), its stderr's event lines
+    readable as they come."""
 
     def __init__(self, *args):
-        self.proc = subprocess.Popen([sys.executable, "-m", "maglev", "hil", "serve", *args],
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+        super().__init__(list(args), stderr=subprocess.PIPE)
         self._seen = []
-        line = self.proc.stdout.readline()
-        try:
-            self.url = json.loads(line)["daq"]
-        except ValueError:
-            self.proc.kill()
-            raise AssertionError(f"first stdout line {line!r}; stderr: {self.proc.stderr.read()}") from None
 
     def wait_event(self, pred, timeout=10.0):
         """Read stderr's event lines as they come until one satisfies pred; returns it. The lines read
@@ -103,15 +97,6 @@ class Served:
         lines = self._seen + self.proc.stderr.read().splitlines(keepends=True)
         return [json.loads(x) for x in lines if x.startswith("{")]
 
-    def stop(self):
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-
 
 class RunProcess:
     """`maglev run --daq URL --duration 20 --out OUT --no-figures` as a subprocess, killed by a guard
@@ -119,8 +104,7 @@ class RunProcess:
 
     def __init__(self, url, out):
         self.proc = subprocess.Popen([sys.executable, "-m", "maglev", "run", "--daq", url, "--duration", "20",
-                                      "--out", str(out), "--no-figures"], cwd=REPO, stderr=subprocess.PIPE,
-                                     text=True)
+                                      "--out", str(out), "--no-figures"], stderr=subprocess.PIPE, text=True)
         self.seen = []
         self._guard = threading.Timer(60.0, self.proc.kill)
         self._guard.start()
@@ -164,5 +148,3 @@ def serve():
     yield start
     for s in started:
         s.stop()
-        s.proc.stdout.close()
-        s.proc.stderr.close()

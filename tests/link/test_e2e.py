@@ -212,7 +212,7 @@ def test_socketcan_vcan0_unchanged(serve):
 
 
 def test_bench_link_reports_both_links_and_the_raw_pty():
-    from maglev.cli.hil import bench_link
+    from maglev.realtime.linkbench import bench_link
 
     r = bench_link(duration_s=0.6)
     for key in ("serial", "can", "raw_pty"):

@@ -18,7 +18,7 @@ machine is shared and noisy). Keys:
   sim://maglev at dt = 1 ms, full ControlPeriod with logging, the median of five runs (goal >= 50);
 * ``estimator_step_us``: per velocity estimator spec (the defaults and the common one), one ``step(h)``.
   Which estimator each controller gets is chosen in the closed loop by ``maglev estimators scan``;
-* ``link_rtt_us``: round trips over the HIL links (maglev.cli.hil.bench_link), when available.
+* ``link_rtt_us``: round trips over the HIL links (maglev.realtime.linkbench.bench_link), when available.
 
 On a terminal a progress bar on stderr counts the timed rounds (maglev.outputs.progress); stdout gets the JSON.
 """
@@ -187,7 +187,7 @@ def bench_realtime(seconds=10.0, repeats=REALTIME_RUNS, tick=None):
 
 def bench_links():
     try:
-        from maglev.cli.hil import bench_link
+        from maglev.realtime.linkbench import bench_link
     except ImportError as exc:
         return {"error": f"HIL links not available: {exc}"}
     return bench_link()

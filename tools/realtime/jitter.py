@@ -156,7 +156,7 @@ class _Baseline:
         self.rt_setup = {}
 
     def run(self, rt=True, priority=80, cpu=-1):
-        from maglev.firmware.executive import realtime_setup
+        from maglev.realtime.rtsetup import realtime_setup
         self.rt_setup = realtime_setup(priority=priority, cpu=cpu) if rt else {
             "skipped": {"granted": False, "detail": "--no-rt"}}
         try:

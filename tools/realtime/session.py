@@ -45,7 +45,8 @@ from pathlib import Path
 from maglev import drivers
 from maglev.firmware import control
 from maglev.firmware.differentiator import make_estimator, spec_of
-from maglev.firmware.executive import CATCHUP, SKIP, SLEEP, SPIN, Executive, TimingStats, realtime_setup
+from maglev.firmware.executive import CATCHUP, SKIP, SLEEP, SPIN, Executive, TimingStats
+from maglev.realtime.rtsetup import realtime_setup
 from maglev.firmware.params import TABLE2, MaglevModel, make_maglev_controller
 from maglev.firmware.period import NCOL, ControlPeriod, LogRing, SafetyTrip, stuck_periods
 from maglev.firmware.reference import Reference

@@ -30,21 +30,7 @@ import sys
 import time
 from pathlib import Path
 
-from maglev.errors import UsageError
-
-
-def add_arguments(p) -> None:
-    p.add_argument("--links", default="serial,can", help="comma-separated: serial, can (default both)")
-    p.add_argument("--runs", type=int, default=10, help="runs per link (default 10)")
-    p.add_argument("--duration", type=float, default=60.0, help="seconds per run (default 60)")
-    p.add_argument("--controller", default="proposed", choices=("proposed", "nftsmc1", "nftsmc2"))
-    p.add_argument("--hogs", type=int, default=0, help="busy-loop processes running throughout (default 0)")
-    p.add_argument("--no-sim", action="store_true", help="skip the interleaved sim:// runs")
-    p.add_argument("--prefetch-us", type=float, default=500.0, help="maglev run's --prefetch-us (default 500)")
-    p.add_argument("--no-reader", action="store_true", help="measure an emulator nobody reads instead")
-    p.add_argument("--idle", type=float, default=10.0, help="--no-reader: seconds without a reader (default 10)")
-    p.add_argument("--watchdog-periods", type=int, default=100, help="the emulator's watchdog (default 100 ms)")
-    p.add_argument("--out", required=True, help="output folder")
+from maglev.realtime.emulator_process import EmulatorProcess
 
 
 def _cli(*args):
@@ -61,28 +47,9 @@ class _Hogs:
             p.wait()
 
 
-def _serve(link, watchdog_periods, log_path):
-    log = open(log_path, "w")
-    proc = subprocess.Popen(_cli("hil", "serve", "--link", link, "--mode", "realtime",
-                                 "--watchdog-periods", str(watchdog_periods)),
-                            stdout=subprocess.PIPE, stderr=log, text=True)
-    line = proc.stdout.readline()
-    try:
-        url = json.loads(line)["daq"]
-    except (ValueError, KeyError):
-        proc.kill()
-        raise RuntimeError(f"maglev hil serve --link {link} printed {line!r} instead of its URL") from None
-    return proc, url, log
-
-
-def _stop(proc):
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+def _serve(link, watchdog_periods, log):
+    return EmulatorProcess(["--link", link, "--mode", "realtime", "--watchdog-periods", str(watchdog_periods)],
+                           stderr=log)
 
 
 def _one_run(url, duration, controller, out, prefetch_us=500.0):
@@ -130,13 +97,10 @@ def soak(links, runs, duration, controller, out, hogs=0, sim=True, watchdog_peri
                 if link == "sim":
                     res = _one_run("sim://maglev", duration, controller, d, prefetch_us)
                 else:
-                    proc, url, log = _serve(link, watchdog_periods, out / f"{link}-{i:02d}.emulator.jsonl")
-                    try:
-                        res = _one_run(url, duration, controller, d, prefetch_us)
-                    finally:
-                        _stop(proc)
-                        log.close()
-                    res["emulator_rc"] = proc.returncode
+                    with open(out / f"{link}-{i:02d}.emulator.jsonl", "w") as log, \
+                            _serve(link, watchdog_periods, log) as emu:
+                        res = _one_run(emu.url, duration, controller, d, prefetch_us)
+                    res["emulator_rc"] = emu.proc.returncode
                 results[link].append(res)
                 progress(f"  {link} run {i + 1}/{runs}: rc {res['rc']}, {res.get('deadline_misses')} misses, "
                          f"{res.get('link', {}).get('late_samples', '-')} late samples"
@@ -172,9 +136,9 @@ def no_reader(out, idle, watchdog_periods=100):
 
     out.mkdir(parents=True, exist_ok=True)
     log_path = out / "emulator.jsonl"
-    proc, url, log = _serve("serial", watchdog_periods, log_path)
-    try:
-        fd = os.open(url.partition(":")[2], os.O_RDWR | os.O_NOCTTY)
+    with open(log_path, "w") as log, _serve("serial", watchdog_periods, log) as emu:
+        proc = emu.proc
+        fd = os.open(emu.url.partition(":")[2], os.O_RDWR | os.O_NOCTTY)
         import tty
         tty.setraw(fd)
         os.write(fd, wire.encode(wire.Control(0, wire.OP_RESET, 0)) + wire.encode(wire.Command(1, 0, 2000, 0)))
@@ -187,11 +151,6 @@ def no_reader(out, idle, watchdog_periods=100):
         proc.wait(10)
         stop_s = time.monotonic() - t0
         os.close(fd)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        log.close()
     events = [json.loads(x) for x in log_path.read_text().splitlines() if x.startswith("{")]
     trips = [e for e in events if e["event"] == "coil_off" and e.get("reason") == "watchdog"]
     exit_ev = next((e for e in events if e["event"] == "exit"), {})
@@ -201,31 +160,3 @@ def no_reader(out, idle, watchdog_periods=100):
             "client_commanded_at_s_before_sigint": t0 - t_cmd,
             "sigint_to_exit_ms": stop_s * 1e3, "emulator_rc": proc.returncode,
             "tx_units_dropped": exit_ev.get("tx", {}).get("units_dropped")}
-
-
-def main(args) -> int:
-    links = [x for x in args.links.split(",") if x]
-    if not links or any(x not in ("serial", "can") for x in links):
-        raise UsageError(f"--links {args.links!r}: comma-separated serial and/or can")
-    if args.runs < 1 or not (0 < args.duration <= 3600) or args.hogs < 0 or not (0 < args.idle <= 600):
-        raise UsageError("--runs >= 1, 0 < --duration <= 3600, --hogs >= 0 and 0 < --idle <= 600")
-    out = Path(args.out)
-    if args.no_reader:
-        res = no_reader(out, args.idle, args.watchdog_periods)
-        (out / "soak.json").write_text(json.dumps(res, indent=2) + "\n")
-        print(json.dumps(res, indent=2))
-        return 0 if res["watchdog_silent_s"] is not None and res["emulator_rc"] == 0 else 1
-    print(f"maglev hil soak: {args.runs} x {args.duration:g} s per link ({', '.join(links)}"
-          f"{', sim' if not args.no_sim else ''}), {args.hogs} CPU hog(s)", flush=True)
-    res = soak(links, args.runs, args.duration, args.controller, out, args.hogs, not args.no_sim,
-               args.watchdog_periods, progress=lambda s: print(s, flush=True), prefetch_us=args.prefetch_us)
-    (out / "soak.json").write_text(json.dumps(res, indent=2) + "\n")
-    for link, s in res["summary"].items():
-        r1 = [x for x in s["stage1_rms_over_lockstep"] if x is not None]
-        r2 = [x for x in s["stage2_rms_over_lockstep"] if x is not None]
-        print(f"{link}: {s['completed']}/{s['runs']} completed; deadline misses median {s['deadline_misses_median']}"
-              f" (per run {s['deadline_misses']})"
-              + (f", {s['misses_median_over_sim_median']:.2f}x sim://'s" if "misses_median_over_sim_median" in s else "")
-              + (f"; RMS / lockstep: stage 1 {min(r1):.2f}-{max(r1):.2f}, stage 2 {min(r2):.2f}-{max(r2):.2f}"
-                 if r1 and r2 else ""))
-    return 0
