@@ -7,6 +7,7 @@ import sys
 
 from maglev.bench import core as bench
 from maglev.realtime import jitter
+from maglev.cli import jitter as jitter_cli
 from maglev.outputs import progress
 from maglev.cli import main as cli
 
@@ -70,7 +71,7 @@ def test_jitter_bar_on_a_terminal_follows_the_loop(tmp_path, monkeypatch):
 
 def test_sweep_bar_counts_every_spread(tmp_path, monkeypatch, capsys):
     CountingBar.made.clear()
-    monkeypatch.setattr(jitter, "bar", CountingBar)
+    monkeypatch.setattr(jitter_cli, "bar", CountingBar)
     assert cli(["jitter", "--sweep", "--spreads", "0,50,100", "--duration", "23", "--no-figures",
                 "--out", str(tmp_path)]) == 0
     (b,) = CountingBar.made

@@ -136,7 +136,7 @@ def test_sweep_cli_short(tmp_path):
 
 def test_sweep_refuses_a_duration_without_stage_2(tmp_path):
     with pytest.raises(cli.UsageError, match="stage 2"):
-        from maglev.realtime import jitter
+        from maglev.cli import jitter
         jitter.main(cli.build_parser(["jitter"]).parse_args(
             ["jitter", "--sweep", "--spreads", "0,300", "--duration", "21", "--out", str(tmp_path)]))
 
