@@ -1,12 +1,10 @@
 """Real time on the real clock (its timing very loosely checked: the machine is shared) and the two commands'
 outputs: ``maglev run`` (files, Ctrl-C) and ``maglev jitter`` (jitter.json schema, histogram)."""
 import json
-import os
 import signal
 import subprocess
 import sys
 import threading
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,7 +14,6 @@ from maglev.firmware.period import LOG_COLUMNS
 from maglev import cli
 from maglev.realtime.session import Session
 
-ROOT = Path(__file__).resolve().parents[2]
 MAGLEV = [sys.executable, "-m", "maglev"]
 
 
@@ -81,7 +78,7 @@ def test_run_refuses_bad_values(capsys):
 def test_ctrl_c_sets_0v_writes_the_outputs_and_exits_130(tmp_path):
     out = tmp_path / "ctrlc"
     p = subprocess.Popen(MAGLEV + ["run", "--daq", "sim://maglev", "--no-rt", "--no-figures", "--out", str(out)],
-                         cwd=ROOT, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+                         stderr=subprocess.PIPE, text=True)
     try:
         first = p.stderr.readline()          # the banner
         assert "until Ctrl-C" in first
@@ -105,8 +102,7 @@ def test_jitter_cli_writes_the_schema(tmp_path):
     out = tmp_path / "jit"
     # In a subprocess: the real-time set-up (SCHED_FIFO, mlockall, affinity) must not touch pytest.
     r = subprocess.run(MAGLEV + ["jitter", "--daq", "sim://maglev", "--rate", "1000", "--duration", "0.5",
-                                 "--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=60,
-                       env={**os.environ, "PYTHONPATH": str(ROOT)})
+                                 "--out", str(out)], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     j = json.loads((out / "jitter.json").read_text())
     assert j["rate_hz"] == 1000.0 and j["wait"] == "spin"

@@ -21,7 +21,6 @@ import pytest
 from maglev.firmware.period import COUNTER_SLOTS, LOG_COLUMNS, LOG_UNITS, NCOL, LogRing
 from maglev.realtime.logstream import HEADER, LogStream
 
-REPO = Path(__file__).resolve().parents[2]
 
 def fill(ring, k):
     """Row k of the fake run: t = k ms, column j = k + j/7 (17 significant digits), h_true NaN (a real
@@ -116,7 +115,7 @@ for k in range(10**7):
 
 def test_kill_9_of_the_control_process_keeps_every_committed_row(tmp_path):
     path = tmp_path / "proposed.csv"
-    p = subprocess.Popen([sys.executable, "-c", CHILD, str(path)], cwd=REPO, stdout=subprocess.PIPE, text=True)
+    p = subprocess.Popen([sys.executable, "-c", CHILD, str(path)], stdout=subprocess.PIPE, text=True)
     try:
         writer = int(p.stdout.readline())
         committed = 0
@@ -153,7 +152,7 @@ def test_file_size_limit_stops_at_a_whole_row_and_names_the_file(tmp_path):
 
     def cap():
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
-    r = subprocess.run([sys.executable, "-c", FULL, str(path)], cwd=REPO, capture_output=True, text=True,
+    r = subprocess.run([sys.executable, "-c", FULL, str(path)], capture_output=True, text=True,
                        preexec_fn=cap, timeout=60)
     assert r.returncode == 0 and r.stderr == "", r.stderr
     out = json.loads(r.stdout)
