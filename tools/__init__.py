@@ -16,7 +16,7 @@ _HOMES = {
     "run_experiment": "maglev.api",
     "ExperimentResult": "maglev.experiment.core",
     "RunAborted": "maglev.experiment.core",
-    "sweep": None,                      # the subpackage maglev.sweep, callable (maglev.api.sweep)
+    "sweep": "maglev.api",
     "SweepResult": "maglev.api",
     "open_daq": "maglev.drivers",
     "DaqError": "maglev.drivers",
@@ -33,11 +33,7 @@ __all__ = list(_HOMES)
 def __getattr__(name):
     if name not in _HOMES:
         raise AttributeError(f"module 'maglev' has no attribute {name!r}")
-    home = _HOMES[name]
-    if home is None:
-        value = importlib.import_module(f"{__name__}.{name}")
-    else:
-        value = getattr(importlib.import_module(home), name)
+    value = getattr(importlib.import_module(_HOMES[name]), name)
     globals()[name] = value
     return value
 

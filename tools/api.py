@@ -1,5 +1,5 @@
 """The Python API's functions that are more than a re-export (docs/api.md): maglev.run_experiment and
-maglev.sweep. They take plain values, print nothing and write files only into the ``out`` they are given.
+maglev.sweeps. They take plain values, print nothing and write files only into the ``out`` they are given.
 """
 from __future__ import annotations
 
@@ -69,9 +69,9 @@ def sweep(spec, workers=None, out=None, *, scheduler=None):
     processes (default: Dask's choice) or the cluster at ``scheduler``. ``out`` keeps the sweep's
     journal (journal.jsonl, as ``maglev sweep --out`` does; an earlier one there is replaced); None keeps
     it in a temporary folder. runs.csv, summary.json and the figures are ``maglev sweep``'s."""
-    from maglev.sweep.engine import execute
-    from maglev.sweep.spec import load_sweep
-    from maglev.sweep.stats import summarize
+    from maglev.sweeps.engine import execute
+    from maglev.sweeps.spec import load_sweep
+    from maglev.sweeps.stats import summarize
 
     sw = load_sweep(spec)
     if out is not None:

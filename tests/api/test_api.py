@@ -38,15 +38,16 @@ def test_maglev_check_does_not_pay_for_matplotlib(tmp_path):
     assert out.splitlines()[-1] == "False"
 
 
-def test_every_name_of_all_resolves_and_sweep_stays_callable():
-    import maglev.sweep.spec  # noqa: F401  (binds the subpackage to maglev.sweep)
+def test_every_name_of_all_resolves_and_sweep_is_the_api_function():
+    import maglev.sweeps.spec  # noqa: F401  (the subpackage has its own name: maglev.sweep stays the function)
+    from maglev.api import sweep
     from maglev.drivers import DaqError, open_daq
     from maglev.experiment.core import RunAborted
     assert set(maglev.__all__) <= set(dir(maglev))
     assert maglev.open_daq is open_daq and maglev.DaqError is DaqError and maglev.RunAborted is RunAborted
     assert maglev.RigFileError is RigFileError and maglev.GainError is GainError
     assert all(issubclass(e, ValueError) for e in (maglev.UsageError, maglev.RigFileError, maglev.GainError))
-    assert callable(maglev.sweep)
+    assert maglev.sweep is sweep
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         maglev.nope  # noqa: B018
 

@@ -11,8 +11,8 @@ from maglev.experiment.core import run_experiment
 from maglev.config.gains import load_gains
 from maglev.config.rigfile import load_rig
 from maglev.experiment.metrics import metric_names, metrics_of
-from maglev.sweep.point import make_row, run_point
-from maglev.sweep.spec import load_sweep
+from maglev.sweeps.point import make_row, run_point
+from maglev.sweeps.spec import load_sweep
 
 SPEC = """
 [sweep]

@@ -7,8 +7,8 @@ import pytest
 
 from helpers import write_spec
 from maglev.errors import UsageError
-from maglev.sweep import spec as spec_module
-from maglev.sweep.spec import bundled_sweeps, load_sweep
+from maglev.sweeps import spec as spec_module
+from maglev.sweeps.spec import bundled_sweeps, load_sweep
 
 BASE = "[sweep]\nduration = 1.0\n"
 

@@ -7,9 +7,9 @@ import math
 import pytest
 
 from helpers import write_spec
-from maglev.sweep.point import make_row
-from maglev.sweep.spec import load_sweep
-from maglev.sweep.stats import format_summary, summarize
+from maglev.sweeps.point import make_row
+from maglev.sweeps.spec import load_sweep
+from maglev.sweeps.stats import format_summary, summarize
 
 SPEC = "[sweep]\nduration = 1.0\nseeds = 2\ndraws = 2\n[perturb]\nmass = { pct = 10 }\n"
 
@@ -91,7 +91,7 @@ def test_an_engine_error_is_its_own_status(sweep):
 
 
 def test_a_journal_torn_by_a_kill_keeps_its_whole_lines(tmp_path):
-    from maglev.sweep.engine import Journal
+    from maglev.sweeps.engine import Journal
     path = tmp_path / "journal.jsonl"
     j = Journal(path, "abc", 3, resume=False)
     j.add({"index": 0, "status": "ok"}, {"session": "s1"})
@@ -101,7 +101,7 @@ def test_a_journal_torn_by_a_kill_keeps_its_whole_lines(tmp_path):
     path.write_bytes(whole + b'{"row": {"index": 1, "sta')      # the write a kill -9 cut short
     again = Journal(path, "abc", 3, resume=True)
     assert sorted(again.rows) == [0, 2] and path.read_bytes() == whole
-    from maglev.sweep.engine import done_indices
+    from maglev.sweeps.engine import done_indices
     assert done_indices(again) == {0}                 # an engine error is run again
     again.add({"index": 1, "status": "ok"}, {"session": "s2"})
     again.close()

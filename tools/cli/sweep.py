@@ -4,11 +4,11 @@
     maglev sweep SPEC --out DIR --export INDEX     # the rig and gains files of one point
     maglev sweep SPEC --out DIR --bench            # throughput 1 vs 2 workers, overhead vs direct
 
-SPEC is a sweep file (maglev.sweep.spec, docs/sweeps.md) or the name of one bundled with the package.
+SPEC is a sweep file (maglev.sweeps.spec, docs/sweeps.md) or the name of one bundled with the package.
 Each point runs maglev.experiment.core.run_experiment, the code of ``maglev experiment``, once per
-controller (maglev.sweep.point), so a row equals that experiment run with the same inputs bit for bit;
+controller (maglev.sweeps.point), so a row equals that experiment run with the same inputs bit for bit;
 ``--export`` writes the files that make ``maglev experiment`` run it. The engine, its journal and
---resume: maglev.sweep.engine; the outputs: maglev.sweep.stats; --bench: maglev.sweep.bench.
+--resume: maglev.sweeps.engine; the outputs: maglev.sweeps.stats; --bench: maglev.sweeps.bench.
 """
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ WHO = "maglev sweep"
 
 
 def add_arguments(p):
-    p.add_argument("spec", metavar="SPEC", help="sweep TOML file, or a bundled sweep name (tools/sweep/specs/)")
+    p.add_argument("spec", metavar="SPEC", help="sweep TOML file, or a bundled sweep name (tools/sweeps/specs/)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--workers", type=positive_int,
                    help="local worker processes (default: the usable cores); not with --scheduler")

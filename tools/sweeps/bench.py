@@ -20,9 +20,9 @@ import time
 from pathlib import Path
 
 from maglev.outputs.files import REMOVE, atomic_write_text, prepare_out_dir
-from maglev.sweep.engine import Engine, execute
-from maglev.sweep.point import experiment_inputs, run, run_point
-from maglev.sweep.stats import finish
+from maglev.sweeps.engine import Engine, execute
+from maglev.sweeps.point import experiment_inputs, run, run_point
+from maglev.sweeps.stats import finish
 
 
 def direct(point):

@@ -5,7 +5,7 @@ without a dashboard unless asked; with one, the cluster at that address (its wor
 project installed). A worker that dies has its tasks run again elsewhere (Dask reschedules them).
 Every finished point is appended to OUT/journal.jsonl, flushed and fsync'd before the next is taken,
 so a Ctrl-C or a kill loses at most the points in flight; a resumed sweep reads the journal and
-submits only the points it lacks. maglev.sweep.stats writes runs.csv, summary.json and the figures
+submits only the points it lacks. maglev.sweeps.stats writes runs.csv, summary.json and the figures
 from the journal's rows, sorted by point index: the same bytes whatever the worker count, the order
 or the engine. timing.json holds what does differ (wall time, workers, resumed points).
 """
@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 from maglev.errors import UsageError, message_of
-from maglev.sweep.point import ENGINE_ERROR, make_row, run_point
+from maglev.sweeps.point import ENGINE_ERROR, make_row, run_point
 
 JOURNAL = "journal.jsonl"
 INSTALL_HINT = "pip install 'maglev-ftdo[sweep]'"
@@ -208,9 +208,9 @@ def _progress(total, initial, disabled):
 
 
 def execute(sweep, out, *, workers=None, scheduler=None, dashboard=False, resume=False, progress=True):
-    """Run the points of ``sweep`` (maglev.sweep.spec.load_sweep) that out/journal.jsonl lacks, with
+    """Run the points of ``sweep`` (maglev.sweeps.spec.load_sweep) that out/journal.jsonl lacks, with
     ``resume``, or all of them into a new journal; ``out`` is a folder that exists. Returns (rows, timing):
-    the journal's rows ({point index: runs.csv row}) and timing.json's dict. maglev.sweep.stats.finish
+    the journal's rows ({point index: runs.csv row}) and timing.json's dict. maglev.sweeps.stats.finish
     writes the outputs from them."""
     session = secrets.token_hex(4)
     journal = Journal(Path(out) / JOURNAL, sweep.digest, len(sweep.points), resume)

@@ -32,8 +32,8 @@ import numpy as np
 from maglev.experiment.metrics import metric_names
 from maglev.firmware import control
 from maglev.outputs.files import atomic_open, atomic_write_text, deferred_interrupt
-from maglev.sweep.point import ENGINE_ERROR
-from maglev.sweep.spec import inputs_of
+from maglev.sweeps.point import ENGINE_ERROR
+from maglev.sweeps.spec import inputs_of
 
 LEAD_RMS2 = 2.0
 LEAD_CHATTERING = 5.0
@@ -208,14 +208,14 @@ def _pct(frac):
 
 
 def ordered_rows(sweep, rows):
-    """The journal's rows ({point index: row}, maglev.sweep.engine.execute) in point order: the order
+    """The journal's rows ({point index: row}, maglev.sweeps.engine.execute) in point order: the order
     of every output, whatever order the points finished in."""
     return [rows[p["index"]] for p in sweep.points if p["index"] in rows]
 
 
 def finish(sweep, out, rows, timing, *, fmt=("png",), mat=False, who="maglev sweep"):
     """Write runs.csv, summary.json, the figures in each of ``fmt``, runs.mat (``mat``) and timing.json
-    in ``out`` from the journal's rows (maglev.sweep.engine.execute); returns (summary, its table)."""
+    in ``out`` from the journal's rows (maglev.sweeps.engine.execute); returns (summary, its table)."""
     ordered = ordered_rows(sweep, rows)
     summary = summarize(sweep, ordered)
     with deferred_interrupt(who=who):

@@ -13,7 +13,7 @@ from maglev.drivers.rig import rig_from_dict
 from maglev.errors import message_of
 from maglev.experiment.metrics import metrics_of
 from maglev.firmware.params import GAIN_CLASSES
-from maglev.sweep.spec import inputs_of
+from maglev.sweeps.spec import inputs_of
 
 # What a point's row says when the engine, not the run, lost it: --resume runs such points again,
 # unlike a run that failed on the rig.
