@@ -9,6 +9,7 @@ import select
 import signal
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +18,7 @@ from matplotlib import image
 
 from maglev.firmware.period import LOG_COLUMNS
 from maglev.hil.tap import UdpTap
+from maglev.realtime.emulator_process import EmulatorProcess
 from maglev.scope.bench import synthetic_stream
 from maglev.scope.stream import RATE_HZ
 from maglev.scope.view import Scope, offscreen_figure
@@ -106,16 +108,16 @@ def test_a_busy_port_is_refused_with_its_number(capfd):
 
 
 def serve(*args):
-    proc = subprocess.Popen([*MAGLEV, "hil", "serve", "--link", "serial", "--linger", "0", *args], cwd=REPO,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    assert select.select([proc.stdout], [], [], GUARD_S)[0]
-    return proc, json.loads(proc.stdout.readline())["daq"]
+    emu = EmulatorProcess(["--link", "serial", "--linger", "0", *args], stderr=tempfile.TemporaryFile("w+"),
+                          ready_timeout_s=GUARD_S)
+    return emu, emu.url
 
 
-def exit_event(proc):
-    proc.terminate()
-    _, err = proc.communicate(timeout=GUARD_S)
-    return [json.loads(x) for x in err.splitlines() if x.startswith("{")][-1]
+def exit_event(emu):
+    emu.stop(GUARD_S)
+    err = emu.proc.stderr
+    err.seek(0)
+    return [json.loads(x) for x in err.read().splitlines() if x.startswith("{")][-1]
 
 
 def test_the_emulator_publishes_its_truth_in_realtime():
@@ -146,7 +148,7 @@ def test_a_run_against_an_emulator_nobody_watches_completes(tmp_path):
 
 
 def test_ctrl_c_ends_the_scope_with_130_and_its_count():
-    proc = subprocess.Popen([*MAGLEV, "scope", "--offscreen", "--port", str(closed_port())], cwd=REPO,
+    proc = subprocess.Popen([*MAGLEV, "scope", "--offscreen", "--port", str(closed_port())],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert select.select([proc.stdout], [], [], GUARD_S)[0] and proc.stdout.readline().startswith('{"scope"')

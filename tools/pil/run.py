@@ -4,9 +4,7 @@ run's log written as an experiment's outputs (``pil_experiment``).
 """
 from __future__ import annotations
 
-import json
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -16,6 +14,7 @@ from pathlib import Path
 
 from maglev.errors import UsageError
 from maglev.firmware.target import DONE
+from maglev.realtime.emulator_process import EmulatorProcess, end_child
 
 from .bundle import CONFIG, INSTALL_HINT, build_bundle
 from .relay import Relay, run_frame
@@ -36,32 +35,13 @@ def periods_of(duration: float, dt: float) -> int:
     return n
 
 
-def spawn_emulator(case, seed, dt, rig_arg, log_file):
-    cmd = [sys.executable, "-m", "maglev", "hil", "serve", "--link", "serial", "--mode", "lockstep",
-           "--case", str(case), "--seed", str(seed), "--dt", repr(dt), "--linger", "0",
-           "--watchdog-periods", str(max(1, round(WATCHDOG_S / dt)))]
+def spawn_emulator(case, seed, dt, rig_arg, log_file) -> EmulatorProcess:
+    """The lockstep emulator the target talks to, through the relay; its tty is ``url``'s port."""
+    args = ["--link", "serial", "--mode", "lockstep", "--case", str(case), "--seed", str(seed), "--dt", repr(dt),
+            "--linger", "0", "--watchdog-periods", str(max(1, round(WATCHDOG_S / dt)))]
     if rig_arg:
-        cmd += ["--rig", str(rig_arg)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log_file, text=True)
-    line = proc.stdout.readline()
-    try:
-        url = json.loads(line)["daq"]
-    except (ValueError, KeyError):
-        _stop(proc)
-        raise RuntimeError(f"maglev hil serve printed {line.strip()!r} instead of its URL") from None
-    return proc, url.partition(":")[2]
-
-
-def _stop(proc, timeout=5.0) -> None:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    if proc.stdout is not None:
-        proc.stdout.close()
+        args += ["--rig", str(rig_arg)]
+    return EmulatorProcess(args, stderr=log_file)
 
 
 def _open_tty(path: str, baudrate: int):
@@ -103,11 +83,10 @@ def pil_run(law, *, case, duration, dt, seed, rig, rig_arg, gains, work: Path, p
     files = []
     emu_log = open(work / "emulator.log", "w+")
     files.append(emu_log)
-    tgt_ser = master = slave = None
+    tgt_ser = master = slave = emu = None
     try:
-        emu, emu_path = spawn_emulator(case, seed, dt, rig_arg, emu_log)
-        procs.append(emu)
-        emu_ser = _open_tty(emu_path, 1_000_000)
+        emu = spawn_emulator(case, seed, dt, rig_arg, emu_log)
+        emu_ser = _open_tty(emu.url.partition(":")[2], 1_000_000)
         files.append(emu_ser)
         if port is None:
             master, slave = os.openpty()
@@ -143,8 +122,10 @@ def pil_run(law, *, case, duration, dt, seed, rig, rig_arg, gains, work: Path, p
     finally:
         if master is not None:
             os.close(master)       # the stand-in reads end of file and exits
-        for p in reversed(procs):
-            _stop(p)
+        for p in procs:
+            end_child(p)
+        if emu is not None:
+            emu.stop()
         if slave is not None:
             os.close(slave)
         for f in files:

@@ -41,6 +41,20 @@ import time
 COMMAND = ("maglev", "hil", "serve")
 
 
+def end_child(proc: subprocess.Popen, timeout_s: float = 5.0, sig: int = signal.SIGINT) -> int | None:
+    """End a child of ours: ``sig`` (a Ctrl-C by default), up to ``timeout_s`` to exit, then SIGKILL;
+    its exit status. The one way the package stops what it started (the emulator, the PIL stand-in,
+    the scope's viewer)."""
+    if proc.poll() is None:
+        proc.send_signal(sig)
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.returncode
+
+
 class EmulatorStartError(RuntimeError):
     """``maglev hil serve`` did not come up with its URL line."""
 
@@ -101,15 +115,7 @@ class EmulatorProcess:
         return EmulatorStartError(msg)
 
     def _end(self, timeout_s: float = 5.0) -> int | None:
-        proc = self.proc
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-        return proc.returncode
+        return end_child(self.proc, timeout_s)
 
     def stop(self, timeout_s: float = 5.0) -> int | None:
         """Stop the child (see the module docstring); returns its exit status."""

@@ -15,6 +15,7 @@ import sys
 import tempfile
 import time
 
+from maglev.realtime.emulator_process import end_child
 from maglev.errors import UsageError
 
 from .stream import HIL_PORT, READY_S, RUN_PORT
@@ -112,15 +113,9 @@ class Viewer:
         self.url = json.loads(line)["scope"]
 
     def _end(self):
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(5)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        status = end_child(self.proc, sig=signal.SIGTERM)   # a closed window, not a Ctrl-C: status 0
         self.proc.stdout.close()
-        return self.proc.returncode
+        return status
 
     def _stderr(self):
         self._err.seek(0)
