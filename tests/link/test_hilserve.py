@@ -7,7 +7,7 @@ import pytest
 from maglev.cli import exit_status
 from maglev.drivers.rig import RigFileError
 from maglev.errors import UsageError
-from maglev.hil.maglev import PlantParams
+from maglev.hil.params import PlantParams
 from maglev.realtime.hilserve import rig_factory, serve
 
 

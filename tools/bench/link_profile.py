@@ -30,7 +30,7 @@ def open_pair(kind: str):
     from maglev.hil.emulator import Emulator
     from maglev.hil.faults import Faults
     from maglev.hil.links import open_link
-    from maglev.hil.maglev import MaglevRig
+    from maglev.hil.rig import MaglevRig
 
     link = open_link(kind, None, Faults(None, seed=0))
     emu = Emulator(lambda case: MaglevRig(case=case, seed=0, dt=1e-3), link, case=1)

@@ -26,7 +26,7 @@ def bundled_rigs() -> list[str]:
 
 
 def load_rig(path: str | Path | None = None) -> Rig:
-    """The rig a file describes; None gives the built-in defaults (maglev.drivers.rig, maglev.hil.maglev).
+    """The rig a file describes; None gives the built-in defaults (maglev.drivers.rig, maglev.hil.params).
 
     A name without a directory or suffix that is not an existing file names a bundled rig
     (``feedback-33-942`` -> tools/config/rigs/feedback-33-942.toml).

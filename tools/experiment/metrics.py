@@ -28,7 +28,7 @@ import numpy as np
 from maglev.firmware import bounds
 from maglev.firmware import control
 from maglev.firmware.params import TABLE2
-from maglev.hil.maglev import DISTURBANCE_ONSET_S
+from maglev.hil.disturbance import DISTURBANCE_ONSET_S
 
 CONV_TOL = 5e-4               # |e| < 0.5 mm
 SETTLE_S = 2.0                # stage windows start this long after the start and after the onset

@@ -16,7 +16,7 @@ import numpy as np
 
 from maglev.firmware.period import LOG_COLUMNS
 from maglev.experiment.metrics import SETTLE_S, SLOPE_S, delta_slope
-from maglev.hil.maglev import DISTURBANCE_ONSET_S
+from maglev.hil.disturbance import DISTURBANCE_ONSET_S
 from maglev.outputs.files import FIGURE_FORMATS as FORMATS
 LABELS = {"proposed": "Proposed", "nftsmc1": "NFTSMC1 (47)", "nftsmc2": "NFTSMC2 (48)"}
 ARM_LABELS = {"proposed": "Proposed", "nftsmc1": "NFTSMC1 (38)", "nftsmc2": "NFTSMC2 (39)"}

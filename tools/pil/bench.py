@@ -10,7 +10,6 @@ import sys
 import tempfile
 from pathlib import Path
 
-import numpy as np
 
 from maglev.firmware.period import LOG_COLUMNS
 from maglev.firmware.target import DONE
@@ -46,16 +45,13 @@ def replay_stream(log, rig, n_extra=2) -> bytes:
     """The bytes a lockstep emulator sends a target (truth off) for the sensor readings of ``log``
     (an experiment log): the handshake's answers, then one Sample per period and n_extra more."""
     from maglev.drivers.board import PCI1711
+    from maglev.hil import card
 
-    ai = PCI1711.ai
-    r = ai.range_index(rig.daq.ai_range_v)
-    rng = ai.ranges[r]
+    r = PCI1711.ai.range_index(rig.daq.ai_range_v)
     cal = rig.calibration
     h_meas = log[:, LOG_COLUMNS.index("h_meas")]
-    volts = cal.offset_v + cal.gain_v_per_m * h_meas
-    codes = np.rint((volts - rng.lo) * ai.maxdata / (rng.hi - rng.lo)).astype(int)
-    back = (rng.lo + codes * (rng.hi - rng.lo) / ai.maxdata - cal.offset_v) / cal.gain_v_per_m
-    if not np.array_equal(back, h_meas):
+    codes = [card.ai_code(cal.volts(h), r) for h in h_meas]
+    if any(cal.metres(card.ai_volts(c, r)) != h for c, h in zip(codes, h_meas)):
         raise RuntimeError("the log's h_meas is not a 12-bit code's: cannot replay it")
     ch = rig.daq.ai_channel
     codes = list(codes) + [int(codes[-1])] * n_extra

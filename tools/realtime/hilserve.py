@@ -1,6 +1,6 @@
 """The emulated rig served over a serial or CAN link, in this process: what ``maglev hil serve`` runs.
 
-``serve(link, ...)`` assembles the rig (maglev.hil.maglev), the faults, the link and the truth tap
+``serve(link, ...)`` assembles the rig (maglev.hil.rig), the faults, the link and the truth tap
 from plain values, prints the URL line ``{"daq": URL}`` on ``out``, and serves until SIGINT/SIGTERM
 or until the peer has gone; the events go to ``log`` as JSON lines (maglev.hil.emulator). A bad value
 is a UsageError before anything is served. From another process, start it with
@@ -18,7 +18,8 @@ from maglev.errors import UsageError
 def rig_factory(rig=None, *, mode="lockstep", seed=0, dt=1e-3, plant_dt=1e-4):
     """make_rig(case) -> the emulated rig of ``rig`` (a rig file or bundled rig name; None: the
     defaults): its [plant], [sensor] and [daq] channels."""
-    from maglev.hil.maglev import MaglevRig, PlantParams
+    from maglev.hil.params import PlantParams
+    from maglev.hil.rig import MaglevRig
 
     plant = sensor = None
     ai_channel = ao_channel = 0
