@@ -109,7 +109,10 @@ def cobs_decode(src, n, dst):
             return -1
         i += 1
         while i < j:
-            dst[o] = src[i]
+            b = src[i]
+            if b == 0:   # unreachable through Decoder.push (a 0x00 ends the frame), not through a direct call
+                return -1
+            dst[o] = b
             o += 1
             i += 1
         if code < 255 and j < n:

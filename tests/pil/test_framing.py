@@ -4,7 +4,7 @@ frames; and the same under MicroPython as under CPython."""
 import json
 import zlib
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 from maglev.firmware import framing
 from maglev.firmware import target
@@ -85,6 +85,18 @@ def test_hil_wire_decodes_what_the_target_encodes(frame):
 def test_both_refuse_the_same_damaged_frames_for_the_same_reason(enc):
     got = fw_feed(enc + b"\x00")
     assert got == [wire_outcome(enc)]
+
+
+@given(st.binary(max_size=600))
+@example(b"\x11" + b"\x00" * 16 + b"\x11" + b"\x00" * 16)   # a zero inside a block: the fuzzer's find
+def test_the_targets_cobs_decoder_refuses_what_hil_wire_refuses(enc):
+    back = bytearray(len(enc) + 1)
+    n = framing.cobs_decode(enc, len(enc), back)
+    try:
+        want = wire.cobs_decode(enc)
+    except ValueError:
+        want = None
+    assert (None if n < 0 else bytes(back[:n])) == want
 
 
 def test_cobs_is_canonical_at_a_254_byte_run():
