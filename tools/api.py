@@ -64,20 +64,28 @@ class SweepResult:
     timing: dict
 
 
-def sweep(spec, workers=None, out=None, *, scheduler=None):
+def sweep(spec, workers=None, out=None, *, scheduler=None, formats=("png",), mat=False):
     """Run a sweep file (a path, or a bundled sweep's name) on Dask: a local cluster of ``workers``
-    processes (default: Dask's choice) or the cluster at ``scheduler``. ``out`` keeps the sweep's
-    journal (journal.jsonl, as ``maglev sweep --out`` does; an earlier one there is replaced); None keeps
-    it in a temporary folder. runs.csv, summary.json and the figures are ``maglev sweep``'s."""
+    processes (default: Dask's choice) or the cluster at ``scheduler``. With ``out``, the folder gets
+    what ``maglev sweep --out`` writes there: journal.jsonl, runs.csv, summary.json, timing.json, the
+    figures in each of ``formats`` and runs.mat with ``mat``. Without it, nothing is kept. A SweepResult."""
     from maglev.sweeps.engine import execute
     from maglev.sweeps.spec import load_sweep
-    from maglev.sweeps.stats import summarize
+    from maglev.sweeps.stats import finish, ordered_rows, summarize
 
     sw = load_sweep(spec)
-    if out is not None:
-        Path(out).mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix="maglev-sweep-") as tmp:
-        rows, timing = execute(sw, tmp if out is None else out, workers=workers, scheduler=scheduler,
-                               progress=False)
-    ordered = [rows[p["index"]] for p in sw.points if p["index"] in rows]
-    return SweepResult(ordered, summarize(sw, ordered), timing)
+    formats = (formats,) if isinstance(formats, str) else tuple(formats or ())
+    bad = [f for f in formats if f not in FIGURE_FORMATS]
+    if bad:
+        raise UsageError(f"formats {formats!r}: {bad[0]!r} is not one of {', '.join(FIGURE_FORMATS)}")
+    if mat:
+        require("scipy", "mat")
+    if out is None:
+        with tempfile.TemporaryDirectory(prefix="maglev-sweep-") as tmp:
+            rows, timing = execute(sw, tmp, workers=workers, scheduler=scheduler, progress=False)
+        ordered = ordered_rows(sw, rows)
+        return SweepResult(ordered, summarize(sw, ordered), timing)
+    Path(out).mkdir(parents=True, exist_ok=True)
+    rows, timing = execute(sw, out, workers=workers, scheduler=scheduler, progress=False)
+    summary, _ = finish(sw, out, rows, timing, fmt=formats, mat=mat, who="maglev.sweep")
+    return SweepResult(ordered_rows(sw, rows), summary, timing)
