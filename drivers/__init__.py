@@ -14,6 +14,21 @@ Schemes (each backend's module docstring states its URL grammar):
 
 Backends are imported only when their scheme is opened. The options every backend takes (channels,
 ranges, aref, rig file) are listed in maglev.drivers.base.
+
+Third-party backends register through the entry-point group ``maglev.daq`` (as python-can's
+``can.interface`` does): the entry point's name is the URL scheme, its value the backend's
+``module:Class``, a subclass of maglev.drivers.base.DAQ. In a distribution's pyproject.toml:
+
+    [project.entry-points."maglev.daq"]
+    mydaq = "mydaq.backend:MyDAQ"        # then open_daq("mydaq:...") opens it
+
+Built-in and installed schemes go through the same lookup (backend_class). The installed entry points
+are read only when a URL's scheme is not built in, so opening a built-in scheme costs nothing extra.
+A clash: built-ins win. An entry point named like a built-in scheme is ignored, so a URL that works
+today names the same backend whatever else is installed (the sim:// results and a real card's
+comedi: do not change with a third-party install). Two installed distributions that register the same
+new scheme are an error when that scheme is opened (DaqLibraryError naming both): there is no rule to
+pick one, so neither is picked.
 """
 from __future__ import annotations
 
@@ -25,13 +40,13 @@ from .errors import (DaqBusyError, DaqClosedError, DaqDeviceError, DaqError, Daq
                      DaqLinkError, DaqProtocolError, DaqRangeError, DaqTimeoutError, DaqValueError)
 
 __all__ = [
-    "BACKENDS", "open_daq", "accepted_options", "backend_class",
+    "BACKENDS", "ENTRY_POINT_GROUP", "open_daq", "accepted_options", "backend_class",
     "DAQ", "PCI1711", "Board", "Range", "Subdevice",
     "DaqError", "DaqValueError", "DaqRangeError", "DaqClosedError", "DaqTimeoutError", "DaqLinkError",
     "DaqProtocolError", "DaqBusyError", "DaqFaultError", "DaqDeviceError", "DaqLibraryError",
 ]
 
-#: URL scheme -> "module:Class" of its backend, imported on first use.
+#: URL scheme -> "module:Class" of each built-in backend, imported on first use.
 BACKENDS = {
     "sim": "maglev.drivers.sim:SimDAQ",
     "comedi": "maglev.drivers.comedi:ComediDAQ",
@@ -39,29 +54,67 @@ BACKENDS = {
     "hil-can": "maglev.drivers.hil_can:HilCanDAQ",
 }
 
+#: The entry-point group of third-party backends: name = URL scheme, value = "module:Class".
+ENTRY_POINT_GROUP = "maglev.daq"
 
-def backend_class(scheme: str) -> type[DAQ]:
-    """The DAQ class registered for a URL scheme (imported now)."""
-    spec = BACKENDS.get(scheme)
-    if spec is None:
-        raise DaqValueError(f"unknown DAQ URL scheme {scheme!r}; valid schemes: "
-                            + ", ".join(f"{s}:" for s in BACKENDS))
+
+def _installed() -> dict:
+    """scheme -> the ``maglev.daq`` entry points of that name, for the schemes not built in."""
+    from importlib.metadata import entry_points
+
+    found: dict = {}
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name.lower() not in BACKENDS:
+            found.setdefault(ep.name.lower(), []).append(ep)
+    return found
+
+
+def _spec(scheme: str) -> str | None:
+    """The "module:Class" of a scheme (lowercase), None if no backend has it."""
+    if scheme in BACKENDS:
+        return BACKENDS[scheme]
+    eps = _installed().get(scheme)
+    if not eps:
+        return None
+    if len(eps) > 1:
+        who = "; ".join(f"{ep.dist.name if ep.dist else '?'}: {ep.value}" for ep in eps)
+        raise DaqLibraryError(f"the {scheme}: DAQ scheme is registered by several installed distributions "
+                              f"({who}) in the {ENTRY_POINT_GROUP} entry points: uninstall all but one")
+    return eps[0].value
+
+
+def _valid_schemes() -> str:
+    return "valid schemes: " + ", ".join(f"{s}:" for s in (*BACKENDS, *_installed()))
+
+
+def _load(scheme: str, spec: str) -> type[DAQ]:
     module_name, _, class_name = spec.partition(":")
     try:
-        return getattr(importlib.import_module(module_name), class_name)
+        cls = getattr(importlib.import_module(module_name), class_name)
     except (ImportError, AttributeError) as exc:
         raise DaqLibraryError(f"the {scheme}: DAQ backend ({spec}) cannot be loaded: {exc}") from exc
+    if not (isinstance(cls, type) and issubclass(cls, DAQ)):
+        raise DaqLibraryError(f"the {scheme}: DAQ backend ({spec}) is not a subclass of maglev.drivers.DAQ")
+    return cls
+
+
+def backend_class(scheme: str) -> type[DAQ]:
+    """The DAQ class registered for a URL scheme, built in or installed (imported now)."""
+    spec = _spec(scheme)
+    if spec is None:
+        raise DaqValueError(f"unknown DAQ URL scheme {scheme!r}; {_valid_schemes()}")
+    return _load(scheme, spec)
 
 
 def _url_backend(url) -> type[DAQ]:
     if not isinstance(url, str):
         raise DaqValueError(f"a DAQ URL must be a string, got {type(url).__name__}")
     scheme, sep, _ = url.partition(":")
-    if not sep or scheme.lower() not in BACKENDS:
+    spec = _spec(scheme.lower()) if sep else None
+    if spec is None:
         what = f"unknown scheme {scheme + ':'!r}" if sep else "no scheme"
-        raise DaqValueError(f"DAQ URL {url!r} has {what}; valid schemes: "
-                            + ", ".join(f"{s}:" for s in BACKENDS))
-    return backend_class(scheme.lower())
+        raise DaqValueError(f"DAQ URL {url!r} has {what}; {_valid_schemes()}")
+    return _load(scheme.lower(), spec)
 
 
 def open_daq(url: str, **kwargs) -> DAQ:

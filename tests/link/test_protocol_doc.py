@@ -4,8 +4,11 @@ cannot drift from the code."""
 from __future__ import annotations
 
 import ast
+import os
 import re
 import struct
+import subprocess
+import sys
 import zlib
 from pathlib import Path
 
@@ -36,6 +39,29 @@ def _message(text: str):
 
 def test_the_generated_sections_are_what_the_code_generates():
     assert protocol_doc.stale_sections(TEXT) == [], "run python -m maglev.dev.protocol_doc --write"
+
+
+def test_the_generator_finds_the_document_from_its_own_place_not_the_working_directory(tmp_path):
+    assert protocol_doc.DOC == DOC
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    r = subprocess.run([sys.executable, "-m", "maglev.dev.protocol_doc"], cwd=tmp_path, env=env,
+                       capture_output=True, text=True, timeout=60)
+    assert (r.returncode, r.stderr) == (0, "")
+
+
+def test_write_restores_a_stale_section_and_check_names_it(tmp_path, monkeypatch, capsys):
+    doc = tmp_path / "protocol.md"
+    body = protocol_doc.sections()["bus-load"]
+    assert TEXT.count(body) == 1
+    doc.write_text(TEXT.replace(body, "| stale |\n"))
+    monkeypatch.setattr(protocol_doc, "DOC", doc)
+    assert protocol_doc.main([]) == 1
+    assert "out of date: bus-load;" in capsys.readouterr().err
+    assert protocol_doc.main(["--write"]) == 0
+    assert doc.read_text() == TEXT
+    monkeypatch.setattr(protocol_doc, "DOC", tmp_path / "missing.md")
+    assert protocol_doc.main([]) == 2
+    assert "runs from a source checkout" in capsys.readouterr().err
 
 
 def _crc_from_parameters(p: dict, data: bytes) -> int:

@@ -28,7 +28,10 @@ from maglev.hil import wire
 from maglev.hil.slcan import slcan_line
 from maglev.hil.wire import Command, Control, Sample, Status, TruthMsg
 
-DOC = Path(__file__).resolve().parents[1] / "docs" / "protocol.md"
+# A developer tool of the source tree (the wheel leaves maglev.dev out): the repository is found from
+# this file's place in it (tools/dev/), never from the working directory.
+REPO = Path(__file__).resolve().parents[2]
+DOC = REPO / "docs" / "protocol.md"
 _SECTION = re.compile(r"(<!-- generated: (?P<name>[\w-]+) -->\n)(?P<body>.*?)(<!-- end: (?P=name) -->)", re.S)
 
 # Floats chosen so that every one is exact in its text form (repr round-trips) and varied in sign.
@@ -212,6 +215,10 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m maglev.dev.protocol_doc", description=__doc__.split("\n\n")[0])
     p.add_argument("--write", action="store_true", help="rewrite the generated sections of docs/protocol.md")
     args = p.parse_args(argv)
+    if not DOC.is_file():
+        print(f"{DOC}: no such file; python -m maglev.dev.protocol_doc runs from a source checkout "
+              "(an editable install)", file=sys.stderr)
+        return 2
     text = DOC.read_text()
     if args.write:
         new = rewrite(text)
