@@ -40,7 +40,7 @@ from .errors import (DaqBusyError, DaqClosedError, DaqDeviceError, DaqError, Daq
                      DaqLinkError, DaqProtocolError, DaqRangeError, DaqTimeoutError, DaqValueError)
 
 __all__ = [
-    "BACKENDS", "ENTRY_POINT_GROUP", "open_daq", "accepted_options", "backend_class",
+    "BACKENDS", "ENTRY_POINT_GROUP", "open_daq", "accepted_options", "backend_class", "url_scheme",
     "DAQ", "PCI1711", "Board", "Range", "Subdevice",
     "DaqError", "DaqValueError", "DaqRangeError", "DaqClosedError", "DaqTimeoutError", "DaqLinkError",
     "DaqProtocolError", "DaqBusyError", "DaqFaultError", "DaqDeviceError", "DaqLibraryError",
@@ -69,25 +69,24 @@ def _installed() -> dict:
     return found
 
 
-def _spec(scheme: str) -> str | None:
-    """The "module:Class" of a scheme (lowercase), None if no backend has it."""
+def _entries(scheme: str) -> list[tuple[str, str]]:
+    """(who registers it, "module:Class") of the backends of a lowercase scheme: the built-in one, else
+    every installed one (more than one is a clash, refused when the scheme is opened)."""
     if scheme in BACKENDS:
-        return BACKENDS[scheme]
-    eps = _installed().get(scheme)
-    if not eps:
-        return None
-    if len(eps) > 1:
-        who = "; ".join(f"{ep.dist.name if ep.dist else '?'}: {ep.value}" for ep in eps)
-        raise DaqLibraryError(f"the {scheme}: DAQ scheme is registered by several installed distributions "
-                              f"({who}) in the {ENTRY_POINT_GROUP} entry points: uninstall all but one")
-    return eps[0].value
+        return [("maglev-ftdo", BACKENDS[scheme])]
+    return sorted((ep.dist.name if ep.dist else "?", ep.value) for ep in _installed().get(scheme, ()))
 
 
 def _valid_schemes() -> str:
     return "valid schemes: " + ", ".join(f"{s}:" for s in (*BACKENDS, *_installed()))
 
 
-def _load(scheme: str, spec: str) -> type[DAQ]:
+def _load(scheme: str, entries: list[tuple[str, str]]) -> type[DAQ]:
+    if len(entries) > 1:
+        who = "; ".join(f"{dist}: {spec}" for dist, spec in entries)
+        raise DaqLibraryError(f"the {scheme}: DAQ scheme is registered by several installed distributions "
+                              f"({who}) in the {ENTRY_POINT_GROUP} entry points: uninstall all but one")
+    ((_, spec),) = entries
     module_name, _, class_name = spec.partition(":")
     try:
         cls = getattr(importlib.import_module(module_name), class_name)
@@ -100,21 +99,31 @@ def _load(scheme: str, spec: str) -> type[DAQ]:
 
 def backend_class(scheme: str) -> type[DAQ]:
     """The DAQ class registered for a URL scheme, built in or installed (imported now)."""
-    spec = _spec(scheme)
-    if spec is None:
+    entries = _entries(scheme)
+    if not entries:
         raise DaqValueError(f"unknown DAQ URL scheme {scheme!r}; {_valid_schemes()}")
-    return _load(scheme, spec)
+    return _load(scheme, entries)
 
 
-def _url_backend(url) -> type[DAQ]:
+def _url_entries(url) -> tuple[str, list[tuple[str, str]]]:
     if not isinstance(url, str):
         raise DaqValueError(f"a DAQ URL must be a string, got {type(url).__name__}")
     scheme, sep, _ = url.partition(":")
-    spec = _spec(scheme.lower()) if sep else None
-    if spec is None:
+    entries = _entries(scheme.lower()) if sep else []
+    if not entries:
         what = f"unknown scheme {scheme + ':'!r}" if sep else "no scheme"
         raise DaqValueError(f"DAQ URL {url!r} has {what}; {_valid_schemes()}")
-    return _load(scheme.lower(), spec)
+    return scheme.lower(), entries
+
+
+def url_scheme(url: str) -> str:
+    """The scheme of a DAQ URL (lowercase) that a backend, built in or installed, has; else a
+    DaqValueError naming the valid schemes. Imports no backend: a command checks its --daq with it."""
+    return _url_entries(url)[0]
+
+
+def _url_backend(url) -> type[DAQ]:
+    return _load(*_url_entries(url))
 
 
 def open_daq(url: str, **kwargs) -> DAQ:

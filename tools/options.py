@@ -69,13 +69,12 @@ def duration_s(text: str) -> float:
 
 def daq_url(text: str) -> str:
     """--daq: a URL of a known scheme (its options are checked when it is opened)."""
-    from maglev.drivers import BACKENDS
+    from maglev.drivers import DaqValueError, url_scheme
 
-    scheme, sep, _ = text.partition(":")
-    if not sep or scheme.lower() not in BACKENDS:
-        what = f"unknown scheme {scheme + ':'!r}" if sep else "no scheme"
-        raise OptionError(f"{text!r} has {what}; valid schemes: "
-                                         + ", ".join(f"{s}:" for s in BACKENDS))
+    try:
+        url_scheme(text)   # the registry's own check: built-in and installed (maglev.daq) schemes
+    except DaqValueError as exc:
+        raise OptionError(str(exc).removeprefix("DAQ URL ")) from None   # argparse names the option
     return text
 
 
