@@ -3,4 +3,5 @@ import sys
 
 from .cli import main
 
-sys.exit(main())
+if __name__ == "__main__":   # importing maglev.__main__ (pydoc, a module walk) must not run the CLI
+    sys.exit(main())

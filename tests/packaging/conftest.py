@@ -9,6 +9,7 @@ installed wheel, and the tests check that it does.
 """
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
@@ -24,20 +25,26 @@ REPO = Path(__file__).resolve().parents[2]
 PYPROJECT = tomllib.loads((REPO / "pyproject.toml").read_text())
 BIN = "Scripts" if os.name == "nt" else "bin"
 
-# A distribution that ships the generic top-level names the old layout installed.
-THROWAWAY = {
-    "pyproject.toml": """
+
+def _pyproject(name: str, rest: str) -> str:
+    """A throwaway distribution's pyproject.toml, built by the same backend as maglev-ftdo."""
+    return f"""
         [build-system]
-        requires = ["setuptools>=77"]
+        requires = {json.dumps(PYPROJECT["build-system"]["requires"])}
         build-backend = "setuptools.build_meta"
 
         [project]
-        name = "throwaway-generic-names"
+        name = "{name}"
         version = "1.0"
+        """ + rest
 
+
+# A distribution that ships the generic top-level names the old layout installed.
+THROWAWAY = {
+    "pyproject.toml": _pyproject("throwaway-generic-names", """
         [tool.setuptools]
         packages = ["tools", "hil", "drivers"]
-        """,
+        """),
     "tools/__init__.py": "WHO = 'throwaway'\n",
     "tools/cli.py": "def main():\n    return 'throwaway'\n",
     "hil/__init__.py": "WHO = 'throwaway'\n",
@@ -47,22 +54,14 @@ THROWAWAY = {
 # A third-party DAQ backend, registered through the maglev.daq entry points. It also claims the
 # built-in scheme sim:, which must not take it over (maglev.drivers: built-ins win).
 TOYDAQ = {
-    "pyproject.toml": """
-        [build-system]
-        requires = ["setuptools>=77"]
-        build-backend = "setuptools.build_meta"
-
-        [project]
-        name = "maglev-toydaq"
-        version = "1.0"
-
+    "pyproject.toml": _pyproject("maglev-toydaq", """
         [project.entry-points."maglev.daq"]
         toy = "toydaq:ToyDAQ"
         sim = "toydaq:ToyDAQ"
 
         [tool.setuptools]
         py-modules = ["toydaq"]
-        """,
+        """),
     "toydaq.py": '''
         """toy:NAME[?code=N]: a loopback card. Every AI conversion gives `code` (default 2048), AO
         codes are kept in .ao, the DI lines read back the DO lines."""

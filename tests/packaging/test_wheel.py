@@ -94,14 +94,11 @@ def test_hil_serve_and_run_lockstep_from_outside_the_repository(alone):
                       "--out", str(out)))
         assert {p.name for p in out.iterdir()} >= {"metrics.json", "proposed.csv"}
     finally:
-        serve.send_signal(signal.SIGINT)
+        serve.send_signal(signal.SIGINT)   # the emulator's own stop (coil off, exit event): it must end
         try:
-            serve.wait(10)
-        except subprocess.TimeoutExpired:
-            serve.kill()
-            serve.wait()
-        serve.stdout.close()
-        serve.stderr.close()
+            serve.communicate(timeout=30)
+        finally:
+            serve.kill()   # only if it did not
 
 
 def test_firmware_bundle_from_the_installed_package(alone, tmp_path):
