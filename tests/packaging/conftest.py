@@ -23,7 +23,6 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 PYPROJECT = tomllib.loads((REPO / "pyproject.toml").read_text())
-BIN = "Scripts" if os.name == "nt" else "bin"
 
 
 def _pyproject(name: str, rest: str) -> str:
@@ -120,7 +119,7 @@ def clean_env(venv: Path) -> dict:
     """The environment of a user's shell with only this venv on PATH: nothing points at the repo."""
     env = {k: v for k, v in os.environ.items()
            if k not in ("PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV", "PYTHONSTARTUP", "MAGLEV_TRACEBACK")}
-    env["PATH"] = str(venv / BIN) + os.pathsep + env.get("PATH", "")
+    env["PATH"] = str(venv / "bin") + os.pathsep + env.get("PATH", "")
     env["PYTHONNOUSERSITE"] = "1"
     env["MPLBACKEND"] = "Agg"
     return env
@@ -132,7 +131,7 @@ class Venv:
     def __init__(self, root: Path, wheels: list[Path]):
         self.root = root
         subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(root)], check=True, timeout=120)
-        self.python = root / BIN / ("python.exe" if os.name == "nt" else "python")
+        self.python = root / "bin" / "python"
         site = subprocess.run([str(self.python), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
                               capture_output=True, text=True, check=True).stdout.strip()
         here = {sysconfig.get_path("purelib"), sysconfig.get_path("platlib")}
@@ -143,19 +142,20 @@ class Venv:
         self.env = clean_env(root)
         self.pip("install", "--no-deps", "--no-index", "--ignore-installed", *map(str, wheels))
 
-    def pip(self, *args: str) -> subprocess.CompletedProcess:
+    def pip(self, *args: str) -> None:
         # The test interpreter's pip, acting on this venv (pip >= 22.3), so the venv needs none of its own.
-        return subprocess.run([sys.executable, "-m", "pip", "--python", str(self.python), "-q", *args],
-                              capture_output=True, text=True, check=True, timeout=300)
+        r = subprocess.run([sys.executable, "-m", "pip", "--python", str(self.python), "-q", *args],
+                           capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, f"pip {' '.join(args)}: {r.stdout}{r.stderr}"
 
     def run(self, *args: str, timeout: float = 120, **kw) -> subprocess.CompletedProcess:
         """args[0] is a console script of the venv (maglev) or python."""
-        exe = self.python if args[0] == "python" else self.root / BIN / args[0]
+        exe = self.python if args[0] == "python" else self.root / "bin" / args[0]
         return subprocess.run([str(exe), *args[1:]], cwd=self.cwd, env=self.env, capture_output=True,
                               text=True, timeout=timeout, **kw)
 
     def popen(self, *args: str, **kw) -> subprocess.Popen:
-        return subprocess.Popen([str(self.root / BIN / args[0]), *args[1:]], cwd=self.cwd, env=self.env,
+        return subprocess.Popen([str(self.root / "bin" / args[0]), *args[1:]], cwd=self.cwd, env=self.env,
                                 text=True, **kw)
 
 
@@ -185,6 +185,6 @@ def make_venv(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
-def alone(wheels, make_venv) -> Venv:
+def installed(wheels, make_venv) -> Venv:
     """maglev-ftdo and the toy DAQ backend (its own top-level module, toydaq) in a fresh venv."""
     return make_venv(wheels["maglev_ftdo"], wheels["maglev_toydaq"])

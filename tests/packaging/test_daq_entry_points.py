@@ -99,27 +99,27 @@ print(json.dumps(first))
 
 
 @pytest.mark.wheel
-def test_an_installed_backend_distribution_opens_by_url_and_in_maglev_check(alone):
-    venv = alone
-    r = venv.run("python", "-c", TOY)
+def test_an_installed_backend_distribution_opens_by_url_and_in_maglev_check(installed):
+    r = installed.run("python", "-c", TOY)
     assert r.returncode == 0, r.stderr
     name, code, volts, ao_code, di, sim = json.loads(r.stdout)
     assert (name, code, volts) == ("toydaq:ToyDAQ", 3000, PCI1711.ai.to_phys(3000, 0))
     assert (ao_code, di, sim) == (PCI1711.ao.from_phys(1.5, 0), 0b101, "SimDAQ")   # sim: stays built in
 
-    r = venv.run("maglev", "check", "--daq", "toy://bench")
+    r = installed.run("maglev", "check", "--daq", "toy://bench")
     assert r.returncode == 0, r.stderr
     assert r.stdout.startswith("toy://bench: PCI-1711 (ToyDAQ)\n") and r.stdout.endswith("ok\n")
-    r = venv.run("maglev", "check", "--daq", "toy://bench?speed=1")
+    r = installed.run("maglev", "check", "--daq", "toy://bench?speed=1")
     assert (r.returncode, r.stderr) == (2, "maglev check: toy://bench?speed=1: unknown option 'speed'; "
                                            "valid options for toy: ai_channel, ai_range, ao_channel, ao_range, "
                                            "aref, code, rig\n")
-    r = venv.run("maglev", "check", "--daq", "nope://x")
+    r = installed.run("maglev", "check", "--daq", "nope://x")
     assert r.returncode == 2 and "valid schemes: sim:, comedi:, hil-serial:, hil-can:, toy: (see" in r.stderr
 
 
-def test_the_registry_stays_lazy_with_entry_points_in_the_module():
-    code = ("import sys, maglev.drivers; print(sorted(m for m in ('importlib.metadata', 'maglev.drivers.sim', "
-            "'maglev.drivers.comedi', 'maglev.drivers.hil_serial', 'maglev.drivers.hil_can') if m in sys.modules))")
+def test_importing_the_registry_reads_no_entry_points_and_imports_no_backend():
+    code = ("import sys; before = set(sys.modules); import maglev.drivers; print(sorted(m for m in ("
+            "'importlib.metadata', 'maglev.drivers.sim', 'maglev.drivers.comedi', 'maglev.drivers.hil_serial', "
+            "'maglev.drivers.hil_can') if m in set(sys.modules) - before))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"

@@ -50,18 +50,18 @@ def test_the_wheel_holds_one_top_level_package_maglev_and_its_data(wheels):
         assert data in names, data
 
 
-def test_installed_maglev_comes_from_the_venv_not_the_repository(alone):
-    where = json.loads(_ok(alone.run("python", "-c", WHERE)).stdout)
+def test_installed_maglev_comes_from_the_venv_not_the_repository(installed):
+    where = json.loads(_ok(installed.run("python", "-c", WHERE)).stdout)
     for key in ("maglev", "dist"):
-        assert str(alone.site) in where[key] and str(REPO) not in where[key], where
+        assert str(installed.site) in where[key] and str(REPO) not in where[key], where
     assert not [f for f in where["finders"] if "editable" in f.lower()], where["finders"]
     assert where["bare"] == [], "nothing but maglev is importable, and maglev.dev is not installed"
 
 
-def test_experiment_plot_and_help_from_outside_the_repository(alone, tmp_path):
+def test_experiment_plot_and_help_from_outside_the_repository(installed, tmp_path):
     """The same metrics and trace bytes as the source tree, then the figures redrawn from the folder."""
-    exp = alone.cwd / "exp"
-    _ok(alone.run("maglev", "experiment", "--duration", "25", "--out", str(exp)))
+    exp = installed.cwd / "exp"
+    _ok(installed.run("maglev", "experiment", "--duration", "25", "--out", str(exp)))
     tree = tmp_path / "tree"
     _ok(subprocess.run([sys.executable, "-m", "maglev", "experiment", "--duration", "25", "--out", str(tree)],
                        cwd=REPO, capture_output=True, text=True, timeout=120))
@@ -74,23 +74,23 @@ def test_experiment_plot_and_help_from_outside_the_repository(alone, tmp_path):
     assert figures
     for p in exp.glob("*.png"):
         p.unlink()
-    _ok(alone.run("maglev", "plot", str(exp)))
+    _ok(installed.run("maglev", "plot", str(exp)))
     assert sorted(p.name for p in exp.glob("*.png")) == figures
 
     for args in (("python", "-m", "maglev", "experiment", "--help"), ("python", "-m", "maglev", "--help")):
-        assert _ok(alone.run(*args)).stdout.startswith("usage: maglev"), args
+        assert _ok(installed.run(*args)).stdout.startswith("usage: maglev"), args
 
 
-def test_hil_serve_and_run_lockstep_from_outside_the_repository(alone):
-    serve = alone.popen("maglev", "hil", "serve", "--link", "serial", "--mode", "lockstep",
+def test_hil_serve_and_run_lockstep_from_outside_the_repository(installed):
+    serve = installed.popen("maglev", "hil", "serve", "--link", "serial", "--mode", "lockstep",
                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
         line = serve.stdout.readline()
         assert line.startswith("{"), f"first stdout line {line!r}"
         url = json.loads(line)["daq"]
         assert url.startswith("hil-serial:")
-        out = alone.cwd / "run"
-        _ok(alone.run("maglev", "run", "--daq", url, "--duration", "2", "--no-rt", "--no-figures",
+        out = installed.cwd / "run"
+        _ok(installed.run("maglev", "run", "--daq", url, "--duration", "2", "--no-rt", "--no-figures",
                       "--out", str(out)))
         assert {p.name for p in out.iterdir()} >= {"metrics.json", "proposed.csv"}
     finally:
@@ -101,12 +101,12 @@ def test_hil_serve_and_run_lockstep_from_outside_the_repository(alone):
             serve.kill()   # only if it did not
 
 
-def test_firmware_bundle_from_the_installed_package(alone, tmp_path):
+def test_firmware_bundle_from_the_installed_package(installed, tmp_path):
     """The firmware sources and the bundle's files are package data: the files of a build from the
     source tree, each compiled from the installed sources (the [board] extra's mpy-cross)."""
     pytest.importorskip("mpy_cross")
-    out, tree = alone.cwd / "bundle", tmp_path / "bundle"
-    _ok(alone.run("maglev", "firmware", "bundle", "--target", "unix", "--out", str(out)))
+    out, tree = installed.cwd / "bundle", tmp_path / "bundle"
+    _ok(installed.run("maglev", "firmware", "bundle", "--target", "unix", "--out", str(out)))
     _ok(subprocess.run([sys.executable, "-m", "maglev", "firmware", "bundle", "--target", "unix", "--out", str(tree)],
                        cwd=REPO, capture_output=True, text=True, timeout=120))
     files = sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file())
