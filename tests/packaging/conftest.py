@@ -16,13 +16,12 @@ import subprocess
 import sys
 import sysconfig
 import textwrap
-import tomllib
 from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[2]
-PYPROJECT = tomllib.loads((REPO / "pyproject.toml").read_text())
+sys.path.insert(0, str(Path(__file__).parent))   # wheel_layout.py, the layout pyproject.toml declares
+from wheel_layout import PACKAGE_DIR, PYPROJECT, REPO  # noqa: E402
 
 
 def _pyproject(name: str, rest: str) -> str:
@@ -110,7 +109,7 @@ def _copy_repo(dst: Path) -> Path:
     for name in ("pyproject.toml", "README.md", "LICENSE"):
         shutil.copy2(REPO / name, dst / name)
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info", "build", "node_modules")
-    for folder in sorted(set(PYPROJECT["tool"]["setuptools"]["package-dir"].values())):
+    for folder in sorted(set(PACKAGE_DIR.values())):
         shutil.copytree(REPO / folder, dst / folder, ignore=ignore)
     return dst
 

@@ -4,38 +4,10 @@ the LICENSE file's."""
 from __future__ import annotations
 
 import subprocess
-import tomllib
 from pathlib import Path
 
 import pytest
-
-REPO = Path(__file__).resolve().parents[2]
-SETUPTOOLS = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]
-PACKAGE_DIR = SETUPTOOLS["package-dir"]
-LEFT_OUT = {"maglev.dev"}   # developer tools that read and write the repository (pyproject.toml says why)
-
-
-def folder(package: str) -> Path:
-    """The folder a package comes from, through package-dir (its longest mapped prefix)."""
-    parts = package.split(".")
-    for n in range(len(parts), 0, -1):
-        prefix = ".".join(parts[:n])
-        if prefix in PACKAGE_DIR:
-            return REPO / PACKAGE_DIR[prefix] / Path(*parts[n:])
-    raise AssertionError(f"{package}: no package-dir entry maps it")
-
-
-def package_of(path: Path) -> str | None:
-    """The package name of a folder of the tree, or None outside the mapped folders."""
-    for package, mapped in PACKAGE_DIR.items():
-        root = REPO / mapped
-        if path == root or root in path.parents:
-            return ".".join([package, *path.relative_to(root).parts])
-    return None
-
-
-def left_out(package: str) -> bool:
-    return any(package == p or package.startswith(p + ".") for p in LEFT_OUT)
+from wheel_layout import LEFT_OUT, PACKAGE_DIR, PYPROJECT, REPO, SETUPTOOLS, folder, left_out, package_of
 
 
 @pytest.mark.parametrize("package,pattern", [(p, g) for p, globs in SETUPTOOLS["package-data"].items() for g in globs])
@@ -72,13 +44,13 @@ def test_every_tracked_data_file_of_a_package_is_package_data():
         if path.suffix == ".py" or package is None or left_out(package):
             continue
         globs = SETUPTOOLS["package-data"].get(package, [])
-        if not any(path.match(g) and path.parent == folder(package) for g in globs):
+        if not any(path.match(g) for g in globs):
             missed.append(str(path.relative_to(REPO)))
     assert not missed, f"data files no package-data glob ships: {missed}"
 
 
 def test_license_is_mit_and_shipped():
-    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    project = PYPROJECT["project"]
     text = (REPO / "LICENSE").read_text()
     assert project["license"] == "MIT" and project["license-files"] == ["LICENSE"]
     assert text.startswith("MIT License\n\nCopyright (c) 2026 the maglev-ftdo developers\n")

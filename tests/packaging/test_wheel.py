@@ -9,11 +9,10 @@ import signal
 import subprocess
 import sys
 import zipfile
-from pathlib import Path
 
 import pytest
+from wheel_layout import PYPROJECT, REPO, wheel_files
 
-REPO = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.wheel
 
 WHERE = """
@@ -39,15 +38,18 @@ def _ok(r: subprocess.CompletedProcess) -> subprocess.CompletedProcess:
 
 
 def test_the_wheel_holds_one_top_level_package_maglev_and_its_data(wheels):
-    names = _record(wheels["maglev_ftdo"])
-    assert {n.split("/")[0] for n in names} == {"maglev", "maglev_ftdo-0.1.0.dist-info"}
-    assert "maglev_ftdo-0.1.0.dist-info/licenses/LICENSE" in names
+    names = set(_record(wheels["maglev_ftdo"]))
+    info = f"maglev_ftdo-{PYPROJECT['project']['version']}.dist-info"
+    assert {n.split("/")[0] for n in names} == {"maglev", info}
+    assert f"{info}/licenses/LICENSE" in names
     assert not [n for n in names if n.startswith("maglev/dev/")], "developer tools stay out of the wheel"
-    # what the commands read at run time
-    for data in ("maglev/hil/maglev.dbc", "maglev/config/rigs/feedback-33-942.toml", "maglev/sweep/specs/smoke.toml",
-                 "maglev/pil/standin/standin.mjs", "maglev/pil/standin/package.json", "maglev/firmware/control.py",
-                 "maglev/__main__.py"):
-        assert data in names, data
+    # every module and data file of the listed packages: the rig files, sweep specs, DBC, firmware
+    # sources and stand-in files the commands read at run time
+    want = wheel_files()
+    assert {"maglev/__main__.py", "maglev/hil/maglev.dbc", "maglev/firmware/control.py",
+            "maglev/pil/standin/standin.mjs"} <= want
+    assert want - names == set()
+    assert {n for n in names if not n.startswith(info)} == want
 
 
 def test_installed_maglev_comes_from_the_venv_not_the_repository(installed):
