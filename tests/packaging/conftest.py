@@ -133,8 +133,9 @@ class Venv:
         self.python = root / "bin" / "python"
         site = subprocess.run([str(self.python), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
                               capture_output=True, text=True, check=True).stdout.strip()
-        here = {sysconfig.get_path("purelib"), sysconfig.get_path("platlib")}
-        Path(site, "_test_dependencies.pth").write_text("".join(f"{p}\n" for p in sorted(here)))
+        #: the test interpreter's site-packages, where the venv's dependencies come from
+        self.dependencies = sorted({sysconfig.get_path("purelib"), sysconfig.get_path("platlib")})
+        Path(site, "_test_dependencies.pth").write_text("".join(f"{p}\n" for p in self.dependencies))
         self.site = Path(site)
         self.cwd = root.parent / f"{root.name}-work"
         self.cwd.mkdir()

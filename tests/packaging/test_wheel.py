@@ -22,6 +22,7 @@ print(json.dumps({
     "dist": str(md.distribution("maglev-ftdo").locate_file("")),
     "finders": [type(f).__name__ for f in sys.meta_path],
     "bare": [n for n in ("tools", "hil", "drivers", "firmware_py", "maglev.dev") if importlib.util.find_spec(n)],
+    "path": sys.path,
 }))
 """
 
@@ -57,6 +58,8 @@ def test_installed_maglev_comes_from_the_venv_not_the_repository(installed):
     for key in ("maglev", "dist"):
         assert str(installed.site) in where[key] and str(REPO) not in where[key], where
     assert not [f for f in where["finders"] if "editable" in f.lower()], where["finders"]
+    # the one path into the repository's folder may be the dependencies' site-packages (a venv there)
+    assert [p for p in where["path"] if p.startswith(str(REPO)) and p not in installed.dependencies] == []
     assert where["bare"] == [], "nothing but maglev is importable, and maglev.dev is not installed"
 
 
