@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import select
 import signal
 import subprocess
 import sys
@@ -90,6 +91,7 @@ def test_hil_serve_and_run_lockstep_from_outside_the_repository(installed):
     serve = installed.popen("maglev", "hil", "serve", "--link", "serial", "--mode", "lockstep",
                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
+        assert select.select([serve.stdout], [], [], 60)[0], "maglev hil serve printed nothing in 60 s"
         line = serve.stdout.readline()
         assert line.startswith("{"), f"first stdout line {line!r}"
         url = json.loads(line)["daq"]
