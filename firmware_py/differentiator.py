@@ -18,7 +18,7 @@ same object again with ``make_estimator(spec, dt)``.
   step into a velocity burst whose size grows with L.
 
 Which estimator each controller runs with is chosen by one procedure applied to every controller
-alike (tools/estimators.py, ``maglev estimators scan``), not here.
+alike (maglev.experiment.scan, ``maglev estimators scan``), not here.
 """
 import math
 

@@ -22,7 +22,7 @@ MIN_FRAME = HEADER_SIZE + CRC_SIZE
 MAX_FRAME = 512     # maglev.hil.wire.MAX_FRAME: a run without 0x00 this long is garbage
 
 # The frame types of maglev.hil.wire, and those of the processor-in-the-loop telemetry, which stay between the
-# target and the PC's relay and never reach the emulator (tools/pil.py).
+# target and the PC's relay and never reach the emulator (maglev.pil.relay).
 CMD, SAMPLE, TRUTH, STATUS, CONTROL = 1, 2, 3, 4, 5
 LOG = 16        # target -> PC: one period's controller row
 REPORT = 17     # target -> PC: how a run ended, with the target's own cost figures

@@ -3,7 +3,7 @@ the emulated rig, over one byte stream.
 
     PC (maglev pil)                                   target (this module)
     RUN(law, periods, case, seed, config check)  ->   builds the controller from the frozen config
-    <- CASE, RESET, AI_CONFIG, TRUTH, STATUS           the handshake of drivers/hil_serial.py
+    <- CASE, RESET, AI_CONFIG, TRUTH, STATUS           the handshake of drivers/link.py
     Sample(k)                                    ->   ControlPeriod: h -> h' -> h_r -> u
     <- Command(coil code), LOG(k: the row)             one of each per period, k = 0 .. periods-1
     <- 0 V on every AO channel, RELEASE, REPORT        how the run ended, with the target's heap figures
@@ -14,7 +14,7 @@ device of the WebAssembly runtime's file system, in tests a shim. Bytes are read
 each of those blocks differently on a longer buffer. readinto returning None (a UART's timeout) means
 nothing yet, 0 means the link has closed.
 
-Between the target and the emulator sits the PC's relay (tools/pil.py): it passes the wire protocol
+Between the target and the emulator sits the PC's relay (maglev.pil.relay): it passes the wire protocol
 of hil/wire.py through unchanged, keeps the emulator's Truth frames (the target has no use for them)
 and the target's LOG, REPORT frames (the emulator has no use for them), and joins each LOG row with
 the Truth of its period: the experiment's log row, column for column (maglev.firmware.period.LOG_COLUMNS).
@@ -145,7 +145,7 @@ class LinkRig:
         p = b[4] | b[5] << 8 | b[6] << 16 | b[7] << 24
         if self.opening:
             # What the emulator still sent to a previous session may come first; the reset's
-            # period-0 sample then counts, older or not (drivers/hil_serial.py does the same).
+            # period-0 sample then counts, older or not (drivers/link.py does the same).
             if p == 0:
                 self.reset_seen = True
                 self.status_after = False
@@ -208,7 +208,7 @@ class LinkRig:
 
     # ------------------------------------------------------------------------------- the DAQ
     def open(self, case, seed):
-        """The opening handshake of drivers/hil_serial.py, in its order: case, reset with the seed,
+        """The opening handshake of drivers/link.py, in its order: case, reset with the seed,
         the sensor's channel and range, truth on (for the PC's relay), status."""
         self.opening = True
         self.reset_seen = False

@@ -9,7 +9,7 @@ import pytest
 from maglev import drivers
 from maglev.drivers.rig import RigFileError
 from maglev.firmware.params import GainError
-from maglev import cli
+from maglev import cli, options
 from maglev.realtime import rsswatch
 
 
@@ -60,11 +60,11 @@ def test_a_daq_value_error_before_the_run_is_a_usage_error_after_it_a_fault():
 
 
 @pytest.mark.parametrize("kind, good, bad", [
-    (cli.seed, ("0", "7", str(2**70)), ("-1", "1.5", "x")),
-    (cli.dt_s, ("1e-6", "0.001", "1"), ("1e-9", "10", "0", "nan", "inf", "x")),
-    (cli.duration_s, ("0.001", "40", "1e6"), ("0", "-1", "1e9", "nan", "inf", "x")),
-    (cli.positive_int, ("1", "15"), ("0", "-3", "1.5")),
-    (cli.daq_url, ("sim://maglev", "comedi:/dev/comedi0", "HIL-SERIAL:/dev/pts/3"), ("gopher://x", "maglev")),
+    (options.seed, ("0", "7", str(2**70)), ("-1", "1.5", "x")),
+    (options.dt_s, ("1e-6", "0.001", "1"), ("1e-9", "10", "0", "nan", "inf", "x")),
+    (options.duration_s, ("0.001", "40", "1e6"), ("0", "-1", "1e9", "nan", "inf", "x")),
+    (options.positive_int, ("1", "15"), ("0", "-3", "1.5")),
+    (options.daq_url, ("sim://maglev", "comedi:/dev/comedi0", "HIL-SERIAL:/dev/pts/3"), ("gopher://x", "maglev")),
 ])
 def test_option_types(kind, good, bad):
     for text in good:
@@ -73,7 +73,7 @@ def test_option_types(kind, good, bad):
         with pytest.raises(argparse.ArgumentTypeError):
             kind(text)
     with pytest.raises(cli.UsageError, match=f"--opt {bad[0]}: "):
-        cli.check(kind, bad[0], "--opt")
+        options.check(kind, bad[0], "--opt")
 
 
 def test_an_argparse_refusal_is_one_line_and_status_2(capsys):

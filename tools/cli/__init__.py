@@ -25,8 +25,7 @@ import importlib
 import os
 import sys
 
-from ..errors import UsageError, message_of  # noqa: F401 (the CLI's own names)
-from ..options import check, daq_url, dt_s, duration_s, positive_int, seed  # noqa: F401
+from ..errors import UsageError, message_of
 
 # name -> (module, one-line help). The order is the order of ``maglev --help``.
 SUBCOMMANDS = {

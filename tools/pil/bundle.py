@@ -172,7 +172,9 @@ def mpy_cross_version() -> str:
 
 
 def compile_mpy(src: Path, dst: Path, march: str | None) -> None:
-    cmd = [sys.executable, "-m", "mpy_cross", "-o", str(dst)]
+    # -s: the source name a board's traceback shows, the same wherever the package is installed (without
+    # it mpy-cross records this machine's path, and bundles differ from install to install)
+    cmd = [sys.executable, "-m", "mpy_cross", "-o", str(dst), "-s", f"firmware_py/{src.name}"]
     if march is not None:
         cmd.append(f"-march={march}")
     r = subprocess.run(cmd + [str(src)], capture_output=True, text=True, timeout=120)
