@@ -85,8 +85,62 @@ def edges(module):
     return out
 
 
+def unresolved(module):
+    """The names of ours that ``module`` imports and that are neither a module nor a name in one."""
+    out = []
+    for name, line in raw_imports(MODULES[module], module):
+        if not name.startswith("maglev") or name in MODULES:
+            continue
+        parent, _, leaf = name.rpartition(".")
+        # "from maglev.x import NAME": NAME must then be defined in maglev.x (or be a submodule)
+        if parent in MODULES and leaf in defined_names(parent):
+            continue
+        out.append(f"{module}:{line} imports {name}")
+    return list(dict.fromkeys(out))
+
+
+def defined_names(module):
+    tree = ast.parse(MODULES[module].read_text())
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            names.add(node.name)
+        elif isinstance(node, (ast.Assign, ast.AnnAssign)):
+            for target in (node.targets if isinstance(node, ast.Assign) else [node.target]):
+                names |= {n.id for n in ast.walk(target) if isinstance(n, ast.Name)}
+        elif isinstance(node, (ast.Import, ast.ImportFrom)):
+            names |= {(a.asname or a.name).split(".")[0] for a in node.names}
+    if module == "maglev":          # the API's names resolve lazily (module-level __getattr__)
+        names |= set(ast.literal_eval(next(
+            n.value for n in tree.body if isinstance(n, ast.Assign) and getattr(n.targets[0], "id", "") == "_HOMES")))
+    return names
+
+
+def test_every_import_of_ours_resolves():
+    bad = [x for m in MODULES for x in unresolved(m)]
+    assert not bad, "\n".join(bad)
+
+
 def test_the_tree_is_mapped():
     assert {"maglev", "maglev.cli", "maglev.hil", "maglev.drivers", "maglev.firmware"} <= set(MODULES)
+
+
+def absolute_imports(tree):
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            yield node.lineno, [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            yield node.lineno, [node.module]
+
+
+def code_strings(tree):
+    """String constants that are Python source (a child's ``-c`` code, MicroPython code): (line, tree)."""
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Constant) and isinstance(node.value, str) and "import " in node.value:
+            try:
+                yield node.lineno, ast.parse(node.value)
+            except SyntaxError:
+                continue
 
 
 @pytest.mark.parametrize("folder", [*FOLDERS, "tests"])
@@ -95,13 +149,16 @@ def test_no_bare_folder_name_is_imported(folder):
     for path in sorted((ROOT / folder).rglob("*.py")):
         if "node_modules" in path.parts:
             continue
-        for node in ast.walk(ast.parse(path.read_text(), str(path))):
-            names = []
-            if isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                names = [node.module]
-            bad += [f"{path.relative_to(ROOT)}:{node.lineno} imports {n}" for n in names if n.split(".")[0] in BARE]
+        tree = ast.parse(path.read_text(), str(path))
+        for line, names in absolute_imports(tree):
+            bad += [f"{path.relative_to(ROOT)}:{line} imports {n}" for n in names if n.split(".")[0] in BARE]
+        # Code run by a child process: on a board the firmware's package is firmware_py (its bundle's
+        # lib/firmware_py/), so only that name may appear there. tests/packaging imports the bare names
+        # on purpose: they are another distribution's there, installed beside the wheel.
+        for at, code in ([] if "packaging" in path.parts else code_strings(tree)):
+            for _, names in absolute_imports(code):
+                bad += [f"{path.relative_to(ROOT)}:{at} runs code importing {n}" for n in names
+                        if n.split(".")[0] in BARE - {"firmware_py"}]
     assert not bad, "\n".join(bad)
 
 

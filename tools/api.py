@@ -18,6 +18,17 @@ CASES = (1, 2)
 OBSERVER_FORMS = ("proof", "literal")
 
 
+def _outputs(formats, mat):
+    """The figure formats as a tuple, checked, and scipy there if ``mat`` asks for a MAT file."""
+    formats = (formats,) if isinstance(formats, str) else tuple(formats or ())
+    bad = [f for f in formats if f not in FIGURE_FORMATS]
+    if bad:
+        raise UsageError(f"formats {formats!r}: {bad[0]!r} is not one of {', '.join(FIGURE_FORMATS)}")
+    if mat:
+        require("scipy", "mat")
+    return formats
+
+
 def run_experiment(case=1, controllers=("proposed", "nftsmc1"), duration_s=PAPER_DURATION, seed=0, rig=None,
                    gains=None, estimators=None, out=None, *, dt_s=1e-3, daq="sim://maglev", observer_form="proof",
                    formats=("png",), mat=False, daq_kwargs=None, progress=None):
@@ -42,12 +53,7 @@ def run_experiment(case=1, controllers=("proposed", "nftsmc1"), duration_s=PAPER
     dt = check(_dt_s, str(dt_s), "dt_s")
     seed = check(_seed, str(seed), "seed")
     daq = check(daq_url, daq, "daq")
-    formats = (formats,) if isinstance(formats, str) else tuple(formats or ())
-    bad = [f for f in formats if f not in FIGURE_FORMATS]
-    if bad:
-        raise UsageError(f"formats {formats!r}: {bad[0]!r} is not one of {', '.join(FIGURE_FORMATS)}")
-    if mat:
-        require("scipy", "mat")
+    formats = _outputs(formats, mat)
     rig, gains, estimators = rig_of(rig), gains_of(gains), estimators_of(estimators, laws)
     check_size(duration, dt, laws, mat, names=("duration_s", "dt_s"))
     return run(case, laws, daq=daq, duration=duration, dt=dt, seed=seed, rig=rig, gains=gains,
@@ -74,12 +80,7 @@ def sweep(spec, workers=None, out=None, *, scheduler=None, formats=("png",), mat
     from maglev.sweeps.stats import finish, ordered_rows, summarize
 
     sw = load_sweep(spec)
-    formats = (formats,) if isinstance(formats, str) else tuple(formats or ())
-    bad = [f for f in formats if f not in FIGURE_FORMATS]
-    if bad:
-        raise UsageError(f"formats {formats!r}: {bad[0]!r} is not one of {', '.join(FIGURE_FORMATS)}")
-    if mat:
-        require("scipy", "mat")
+    formats = _outputs(formats, mat)
     if out is None:
         with tempfile.TemporaryDirectory(prefix="maglev-sweep-") as tmp:
             rows, timing = execute(sw, tmp, workers=workers, scheduler=scheduler, progress=False)

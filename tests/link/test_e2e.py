@@ -92,7 +92,7 @@ def _commanding_controller(emu):
     """A controller process sending coil commands as fast as the lockstep emulator answers; returned
     once the emulator has answered the first, so its watchdog is armed."""
     ctl = subprocess.Popen([sys.executable, "-c", (
-        "import sys, drivers\n"
+        "from maglev import drivers\n"
         f"d = drivers.open_daq({emu.url!r} + '?timeout=1')\n"
         "d.write_ao(0, 3.0); print('up', flush=True)\n"
         "while True: d.write_ao(0, 3.0)\n")], cwd=REPO, stdout=subprocess.PIPE, text=True)

@@ -108,16 +108,16 @@ def test_a_busy_port_is_refused_with_its_number(capfd):
 
 
 def serve(*args):
-    emu = EmulatorProcess(["--link", "serial", "--linger", "0", *args], stderr=tempfile.TemporaryFile("w+"),
-                          ready_timeout_s=GUARD_S)
+    err = tempfile.TemporaryFile("w+")     # its event lines, read once it has ended
+    emu = EmulatorProcess(["--link", "serial", "--linger", "0", *args], stderr=err, ready_timeout_s=GUARD_S)
+    emu.events = err
     return emu, emu.url
 
 
 def exit_event(emu):
     emu.stop(GUARD_S)
-    err = emu.proc.stderr
-    err.seek(0)
-    return [json.loads(x) for x in err.read().splitlines() if x.startswith("{")][-1]
+    emu.events.seek(0)
+    return [json.loads(x) for x in emu.events.read().splitlines() if x.startswith("{")][-1]
 
 
 def test_the_emulator_publishes_its_truth_in_realtime():

@@ -18,10 +18,10 @@ from pathlib import Path
 from ..errors import UsageError
 from ..options import positive_int
 from ..outputs.files import REMOVE, chosen_formats, format_option, prepare_out_dir
-from ..sweep.engine import JOURNAL, check_resumable, execute, recorded, require_dask, usable_cores
-from ..sweep.point import ENGINE_ERROR
-from ..sweep.spec import export_point, load_sweep
-from ..sweep.stats import OUTPUT_KINDS, finish
+from ..sweeps.engine import JOURNAL, check_resumable, execute, recorded, require_dask, usable_cores
+from ..sweeps.point import ENGINE_ERROR
+from ..sweeps.spec import export_point, load_sweep
+from ..sweeps.stats import OUTPUT_KINDS, finish
 
 WHO = "maglev sweep"
 
@@ -68,7 +68,7 @@ def _export(sweep, index, out):
 
 
 def _bench(sweep, args):
-    from ..sweep.bench import bench
+    from ..sweeps.bench import bench
 
     if args.scheduler is not None:
         raise UsageError("--bench measures local clusters of 1 and --workers workers; it takes no --scheduler")
