@@ -107,13 +107,14 @@ def test_write_log_csv_is_the_experiment_csv(tmp_path):
 
 
 def test_ctrl_c_while_writing_completes_the_files_then_interrupts(tmp_path, capsys):
+    before = signal.getsignal(signal.SIGINT)     # SIG_IGN when the suite runs as a background job
     with pytest.raises(KeyboardInterrupt):
         with deferred_interrupt():
             atomic_write_text(tmp_path / "a.csv", "first\n")
             os.kill(os.getpid(), signal.SIGINT)          # arrives here, between two files
             atomic_write_text(tmp_path / "b.csv", "second\n")
     assert (tmp_path / "a.csv").read_text() == "first\n" and (tmp_path / "b.csv").read_text() == "second\n"
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before
     assert "finishing the output files" in capsys.readouterr().err
 
 
