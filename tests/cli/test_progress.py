@@ -86,7 +86,7 @@ def test_bench_bar_reaches_its_total(monkeypatch):
     monkeypatch.setattr(progress, "bar", CountingBar)
     res = bench.run_all(repeats=3, link=False, realtime_seconds=0.05)
     (b,) = CountingBar.made
-    assert b.n == b.total == 2 * 3 + 1 + bench.REALTIME_RUNS and b.closed
+    assert b.n == b.total == 2 * (3 + 1) + bench.REALTIME_RUNS and b.closed
     assert res["experiment_runs"] == bench.REALTIME_RUNS
 
 

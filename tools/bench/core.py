@@ -100,18 +100,7 @@ def bench_steps(repeats=15, tick=None):
         jobs["period:" + law] = lambda law=law: run_period(law)
     for spec in specs:
         jobs["estimator:" + spec] = lambda spec=spec: run_estimator(spec)
-    # Round-robin: every figure sees the same machine load; each is the median of its loops.
-    times = {k: [] for k in jobs}
-    for fn in jobs.values():
-        fn()  # warm-up
-    _tick(tick)
-    for _ in range(repeats):
-        for k, fn in jobs.items():
-            t0 = time.perf_counter()
-            fn()
-            times[k].append(time.perf_counter() - t0)
-        _tick(tick)
-    us = {k: statistics.median(v) / n * 1e6 for k, v in times.items()}
+    us = _medians_us(jobs, repeats, n, tick)
     out = {"controller_step_us": {law: us["step:" + law] for law in control.LAWS},
            "period_us": {law: us["period:" + law] for law in control.LAWS},
            "simple_pid_step_us": us["pid_dt"],
@@ -127,6 +116,22 @@ def bench_steps(repeats=15, tick=None):
 def _tick(tick):
     if tick is not None:
         tick()
+
+
+def _medians_us(jobs, repeats, calls, tick):
+    """Each job's time per call in us, the median of `repeats` loops. The jobs run round-robin so
+    that every figure sees the same machine load; one warm-up pass goes first."""
+    times = {k: [] for k in jobs}
+    for fn in jobs.values():
+        fn()
+    _tick(tick)
+    for _ in range(repeats):
+        for k, fn in jobs.items():
+            t0 = time.perf_counter()
+            fn()
+            times[k].append(time.perf_counter() - t0)
+        _tick(tick)
+    return {k: statistics.median(v) / calls * 1e6 for k, v in times.items()}
 
 
 def bench_driver(repeats=15, number=20000, tick=None):
@@ -146,14 +151,8 @@ def bench_driver(repeats=15, number=20000, tick=None):
                 write(1, 1.0)
 
         jobs = {"read_ai": run_read, "write_ao_aux": run_write}
-        times = {k: [] for k in jobs}
-        for _ in range(repeats):
-            for k, fn in jobs.items():
-                t0 = time.perf_counter()
-                fn()
-                times[k].append(time.perf_counter() - t0)
-            _tick(tick)
-    return {"driver_call_us": {k: statistics.median(v) / number * 1e6 for k, v in times.items()}}
+        us = _medians_us(jobs, repeats, number, tick)
+    return {"driver_call_us": us}
 
 
 REALTIME_RUNS = 5
@@ -185,8 +184,8 @@ def run_all(repeats=15, link=True, realtime_seconds=10.0):
     from maglev.outputs.progress import bar
 
     res = {"machine": {"cores": __import__("os").cpu_count(), "python": __import__("platform").python_version()}}
-    # rounds: the steps' warm-up and repeats, the driver's repeats, the realtime runs, the links as one
-    with bar(2 * repeats + 1 + REALTIME_RUNS + int(link), "bench", "round") as rounds:
+    # rounds: the steps' and the driver's warm-up and repeats, the realtime runs, the links as one
+    with bar(2 * (repeats + 1) + REALTIME_RUNS + int(link), "bench", "round") as rounds:
         res.update(bench_steps(repeats, rounds.update))
         res.update(bench_driver(repeats, tick=rounds.update))
         res.update(bench_realtime(realtime_seconds, tick=rounds.update))
